@@ -1,8 +1,27 @@
-"""Errors that the command line reports as one clear line, without a traceback."""
+"""The errors flowahead reports to a user as one ``error: ...`` line (see docs/architecture.md).
+
+Only these classes are user errors: they are raised where an input (a file, an option, a
+setting, a data array) is checked, and their message names the problem. The command line
+prints any other exception with its traceback, as the bug it is.
+"""
 
 
 class FlowaheadError(Exception):
     """Base class for every error flowahead reports to a user."""
+
+
+class InvalidParameterError(FlowaheadError, ValueError):
+    """An option or setting has an impossible value (the message names it and the choices).
+
+    >>> raise InvalidParameterError("grid must be COLSxROWS, got 'x'")
+    Traceback (most recent call last):
+    ...
+    flowahead.errors.InvalidParameterError: grid must be COLSxROWS, got 'x'
+    """
+
+
+class DataError(FlowaheadError, ValueError):
+    """Input data cannot be used: NaN where numbers are needed, a dimension mismatch."""
 
 
 class RecordingError(FlowaheadError, ValueError):
