@@ -61,7 +61,7 @@ class Grid(_GridFields):
             return value
         if isinstance(value, str):
             return cls.parse(value)
-        items = [int(x) for x in np.asarray(value).ravel()]
+        items = np.asarray(value).ravel().tolist()
         if len(items) != 2:
             raise InvalidParameterError(f"grid: expected (rows, cols), got {value!r}")
         return cls(*items)

@@ -41,7 +41,7 @@ def test_signal_matches_batch_credit_assignment(seed):
     bump = rng.random(n) < 0.08
     bump[60:64] = True  # a held press
     ca = CollisionAnticipator(window_frames=7, decay=0.8, min_activation=0.05, min_gap_frames=4)
-    got = np.array([ca.update(p[t], ids, bool(bump[t])) for t in range(n)])
+    got = np.array([ca.update_components(p[t], ids, bool(bump[t])) for t in range(n)])
     want = _reference_signals(p, ids, bump, 7, 0.8, 0.05, 4)
     np.testing.assert_allclose(got, want, atol=1e-12)
     assert np.all((got >= 0) & (got <= 1))
@@ -82,10 +82,12 @@ def test_precursor_component_raises_the_signal_a_second_ahead():
 
 def test_new_and_reordered_components_are_tracked_by_id():
     ca = CollisionAnticipator(window_frames=2, decay=1.0)
-    ca.update(np.array([1.0]), np.array([5]), bump=False)
-    ca.update(np.array([1.0]), np.array([5]), bump=True)  # id 5 fully credited
+    ca.update_components(np.array([1.0]), np.array([5]), bump=False)
+    ca.update_components(np.array([1.0]), np.array([5]), bump=True)  # id 5 fully credited
     # a new component appears first in the list; id 5 keeps its value
-    assert ca.update(np.array([0.0, 1.0]), np.array([9, 5]), bump=False) == pytest.approx(1.0)
+    assert ca.update_components(
+        np.array([0.0, 1.0]), np.array([9, 5]), bump=False
+    ) == pytest.approx(1.0)
     np.testing.assert_allclose(ca.values(np.array([5, 9, 77])), [1 / 2, 0.0, 0.0])
 
 
@@ -96,7 +98,7 @@ def test_alarms_and_validation():
     with pytest.raises(ValueError, match="min_gap_frames"):
         CollisionAnticipator(min_gap_frames=-1)
     with pytest.raises(ValueError, match="differ in length"):
-        CollisionAnticipator().update(np.ones(2), np.arange(3), bump=False)
+        CollisionAnticipator().update_components(np.ones(2), np.arange(3), bump=False)
 
 
 def test_time_scales_given_in_seconds():

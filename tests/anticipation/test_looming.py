@@ -9,7 +9,7 @@ import pytest
 from flowahead.anticipation.looming import (
     LoomingAnticipator,
     LoomingFeatures,
-    cell_centres,
+    cell_offsets,
     expansion_rates,
     time_to_contact,
 )
@@ -21,7 +21,7 @@ GRID, W, H, CX, CY, F, RATE = (4, 5), 320, 240, 159.5, 119.5, 304.6, 15.0
 def _plane_flow(depth, speed, pan_px=0.0):
     """Grid flow (frame n-1 to n) of a fronto-parallel plane at ``depth`` m at frame n,
     the camera moving forward ``speed`` m/s, by projecting the plane's points twice."""
-    x, y = cell_centres(GRID, W, H, CX, CY)
+    x, y = cell_offsets(GRID, W, H, CX, CY)
     xx, yy = np.meshgrid(x, y)  # pixel offsets at frame n-1
     before = depth + speed / RATE
     X, Y = xx * before / F, yy * before / F  # back-projected plane points
@@ -32,14 +32,14 @@ def _plane_flow(depth, speed, pan_px=0.0):
 
 @pytest.mark.parametrize(("depth", "speed"), [(0.6, 0.3), (0.3, 0.3), (2.0, 0.2), (1.0, 0.5)])
 def test_time_to_contact_of_an_approached_plane(depth, speed):
-    x, y = cell_centres(GRID, W, H, CX, CY)
+    x, y = cell_offsets(GRID, W, H, CX, CY)
     du_dx, dv_dy = expansion_rates(_plane_flow(depth, speed, pan_px=3.0), x, y, RATE)
     for tau in (time_to_contact(du_dx), time_to_contact(dv_dy)):
         np.testing.assert_allclose(tau, depth / speed, rtol=0.03)
 
 
 def test_missing_cells_are_skipped_and_receding_gives_no_contact():
-    x, y = cell_centres(GRID, W, H, CX, CY)
+    x, y = cell_offsets(GRID, W, H, CX, CY)
     flow = _plane_flow(1.0, 0.3)
     flow[0, 0] = np.nan
     du_dx, _ = expansion_rates(flow, x, y, RATE)
@@ -49,7 +49,7 @@ def test_missing_cells_are_skipped_and_receding_gives_no_contact():
 
 
 def test_bad_grid_shape_is_one_clear_error():
-    x, y = cell_centres(GRID, W, H, CX, CY)
+    x, y = cell_offsets(GRID, W, H, CX, CY)
     with pytest.raises(ValueError, match="shape"):
         expansion_rates(np.zeros((5, 4, 2)), x, y, RATE)
 
@@ -88,13 +88,13 @@ def test_signal_rises_at_least_a_second_before_the_bumps():
     model = LoomingAnticipator.for_recording(GRID, W, H, CX, CY, RATE)
     flow, vel, bump = _approach_stream(rng, 40)
     learn_sig = np.array(
-        [model.update(f, v, bool(b)) for f, v, b in zip(flow, vel, bump, strict=True)]
+        [model.update_arrays(f, v, bool(b)) for f, v, b in zip(flow, vel, bump, strict=True)]
     )
     assert model.n_bumps_ == 40
     threshold = choose_threshold(learn_sig, bump, RATE)
     model.features.reset()
     flow, vel, bump = _approach_stream(rng, 15)
-    sig = np.array([model.signal(f, v) for f, v in zip(flow, vel, strict=True)])
+    sig = np.array([model.signal_arrays(f, v) for f, v in zip(flow, vel, strict=True)])
     assert recall_at(sig >= threshold, bump, RATE, lead_s=1.0) >= 0.8
     # Turning and cruising (no bump within 2 s) stay low; the last second before contact is high
     onsets = np.flatnonzero(bump & ~np.r_[False, bump[:-1]])
@@ -118,14 +118,14 @@ def test_components_carry_a_precursor_that_looming_lacks():
             bump, precursor = k >= 85 and k % 2 == 1, 62 <= k < 85
             p = np.array([1.0, 0.0]) if precursor else np.array([0.0, 1.0])
             flow = rng.normal(0, 0.05, (4, 5, 2))
-            sig.append(model.update(flow, np.zeros(2), bump, p, ids))
+            sig.append(model.update_arrays(flow, np.zeros(2), bump, p, ids))
             pre.append(precursor)
     sig, pre = np.array(sig[-900:]), np.array(pre[-900:])  # the last ten episodes
     assert np.min(sig[pre]) > 0.5 > np.max(sig[~pre])
     w = model._table.get("weight", ids)
     assert w[0] > 0 > w[1]
     with pytest.raises(ValueError, match="activations"):
-        model.update(flow, np.zeros(2), False)
+        model.update_arrays(flow, np.zeros(2), False)
 
 
 def test_the_forecast_flow_carries_an_approach_that_the_flow_of_now_lacks():
@@ -145,9 +145,9 @@ def test_the_forecast_flow_carries_an_approach_that_the_flow_of_now_lacks():
                     extra = {}
                 velocity = np.array([0.3, 0.0])
                 if learn:
-                    sig.append(model.update(now, velocity, bump, **extra))
+                    sig.append(model.update_arrays(now, velocity, bump, **extra))
                 else:
-                    sig.append(model.signal(now, velocity, **extra))
+                    sig.append(model.signal_arrays(now, velocity, **extra))
                 pre.append(precursor)
         return np.array(sig), np.array(pre)
 
@@ -161,7 +161,7 @@ def test_the_forecast_flow_carries_an_approach_that_the_flow_of_now_lacks():
     sig, pre = episodes(blind, 10, learn=False)
     assert np.quantile(sig[pre], 0.9) < 0.5  # nothing in the flow of now tells them apart
     with pytest.raises(ValueError, match="forecast"):
-        model.update(_plane_flow(5.0, 0.3), np.array([0.3, 0.0]), False)
+        model.update_arrays(_plane_flow(5.0, 0.3), np.array([0.3, 0.0]), False)
 
 
 def test_bad_settings_are_rejected():

@@ -16,8 +16,8 @@ def test_td_learns_gamma_power_time_to_bump(lam):
     for _ in range(300):
         for i in range(length + 1):
             onehot = np.eye(length + 1)[i]
-            td.update(onehot, ids, bump=i == length)
-    learnt = [td.value(np.eye(length + 1)[i], ids) for i in range(length)]
+            td.update_components(onehot, ids, bump=i == length)
+    learnt = [td.component_signal(np.eye(length + 1)[i], ids) for i in range(length)]
     truth = [gamma ** (length - 1 - i) for i in range(length)]
     np.testing.assert_allclose(learnt, truth, atol=0.02)
 
@@ -34,11 +34,11 @@ def test_re_presses_of_one_contact_are_no_bumps():
     bumps = [False] * 20 + [True] * 2 + [False] * 3 + [True] * 2
     for _ in range(1500):
         for s, b in zip(states, bumps, strict=True):
-            td.update(np.eye(4)[s], ids, bump=b)
+            td.update_components(np.eye(4)[s], ids, bump=b)
     # TD(1) on aggregated states converges to the visit-weighted mean return (Monte Carlo)
     want1 = np.mean(gamma ** np.arange(10))
     want0 = np.mean(gamma ** np.arange(10, 20))
-    got = [td.value(np.eye(4)[i], ids) for i in range(4)]
+    got = [td.component_signal(np.eye(4)[i], ids) for i in range(4)]
     np.testing.assert_allclose(got[:3], [want0, want1, 0.0], atol=0.03)
     assert got[3] == 0.0
 
@@ -47,7 +47,10 @@ def test_signal_is_a_prediction_in_unit_interval():
     rng = np.random.default_rng(0)
     td = TDCollisionValue(alpha=1.0)
     ids = np.arange(4)
-    out = [td.update(rng.dirichlet(np.ones(4)), ids, bool(rng.random() < 0.3)) for _ in range(500)]
+    out = [
+        td.update_components(rng.dirichlet(np.ones(4)), ids, bool(rng.random() < 0.3))
+        for _ in range(500)
+    ]
     assert 0.0 <= min(out) and max(out) <= 1.0
     assert out[0] == 0.0  # nothing learnt yet
 

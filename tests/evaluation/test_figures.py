@@ -23,12 +23,6 @@ def test_odometry_of_a_constant_turn_is_a_circle():
     np.testing.assert_allclose(xy[0], [0.0, 0.0])
 
 
-def test_cell_centres_split_the_image_evenly():
-    x, y = F.cell_centres((240, 320), (4, 5))
-    np.testing.assert_allclose(x[0], [31.5, 95.5, 159.5, 223.5, 287.5])
-    np.testing.assert_allclose(y[:, 0], [29.5, 89.5, 149.5, 209.5])
-
-
 def test_floor_vertical_flow_is_a_nan_aware_mean_of_the_bottom_rows():
     rng = np.random.default_rng(0)
     flow = rng.normal(size=(50, 4, 5, 2))

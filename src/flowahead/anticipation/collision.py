@@ -19,18 +19,21 @@ always a prediction.
 from __future__ import annotations
 
 from collections import deque
+from typing import Any
 
 import numpy as np
 
+from flowahead.anticipation.anticipator import StreamSpec
 from flowahead.anticipation.component_table import (
     AnticipatorBase,
     ComponentTable,
     active_components,
 )
+from flowahead.errors import InvalidParameterError
 
 
 class CollisionAnticipator(AnticipatorBase):
-    """The paper's credit-assignment collision signal.
+    """The paper's credit-assignment collision signal (the ``"credit"`` anticipator).
 
     Parameters
     ----------
@@ -49,14 +52,22 @@ class CollisionAnticipator(AnticipatorBase):
 
     Examples
     --------
+    Component 8 was active two ticks before a bump, component 7 one tick before it:
+
     >>> ca = CollisionAnticipator(window_frames=3, decay=0.5)
     >>> ids = np.array([7, 8])
-    >>> _ = ca.update(np.array([0.0, 1.0]), ids, bump=False)
-    >>> _ = ca.update(np.array([1.0, 0.0]), ids, bump=False)
-    >>> _ = ca.update(np.array([1.0, 0.0]), ids, bump=True)
-    >>> float(ca.update(np.array([0.0, 1.0]), ids, bump=False))
+    >>> _ = ca.update_components(np.array([0.0, 1.0]), ids, bump=False)
+    >>> _ = ca.update_components(np.array([1.0, 0.0]), ids, bump=False)
+    >>> _ = ca.update_components(np.array([1.0, 0.0]), ids, bump=True)
+    >>> float(ca.update_components(np.array([0.0, 1.0]), ids, bump=False))
     0.5
+
+    In a control loop it takes the tick and the forecaster's output (see
+    :mod:`flowahead.anticipation.anticipator`):
+    ``ca.update(flow, action, velocity, bump, forecaster.step(flow, action, velocity))``.
     """
+
+    name = "credit"
 
     def __init__(
         self,
@@ -68,9 +79,9 @@ class CollisionAnticipator(AnticipatorBase):
         min_gap_frames: int = 15,
     ) -> None:
         if window_frames < 1:
-            raise ValueError(f"window_frames must be at least 1, got {window_frames}")
+            raise InvalidParameterError(f"window_frames must be at least 1, got {window_frames}")
         if not 0.0 < decay <= 1.0:
-            raise ValueError(f"decay must be in (0, 1], got {decay}")
+            raise InvalidParameterError(f"decay must be in (0, 1], got {decay}")
         self.window_frames = int(window_frames)
         self.decay = float(decay)
         self._init_common(min_activation, threshold, min_gap_frames)
@@ -101,6 +112,11 @@ class CollisionAnticipator(AnticipatorBase):
             **options,
         )
 
+    @classmethod
+    def for_stream(cls, spec: StreamSpec, **options: Any) -> CollisionAnticipator:
+        """:meth:`for_rate` at the stream's rate."""
+        return cls.for_rate(spec.rate_hz, **options)
+
     def values(self, component_ids: np.ndarray) -> np.ndarray:
         """Collision value of each component id (0 for components never active)."""
         ids = np.asarray(component_ids, dtype=np.int64)
@@ -108,14 +124,16 @@ class CollisionAnticipator(AnticipatorBase):
         freq = self._table.get("frequency", ids)
         return np.divide(credit, freq, out=np.zeros_like(credit), where=freq > 0)
 
-    def signal(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
+    def component_signal(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
         """Activation-weighted mean value of the active components, in [0, 1]."""
         ids, p = active_components(activations, component_ids, self.min_activation)
         if ids.size == 0:
             return 0.0
         return float(np.clip(p @ self.values(ids), 0.0, 1.0))
 
-    def update(self, activations: np.ndarray, component_ids: np.ndarray, bump: bool) -> float:
+    def update_components(
+        self, activations: np.ndarray, component_ids: np.ndarray, bump: bool
+    ) -> float:
         """Signal for this tick (from what was learnt before it), then learn the tick.
 
         Parameters
@@ -132,7 +150,7 @@ class CollisionAnticipator(AnticipatorBase):
         float
             The collision signal in [0, 1].
         """
-        self.signal_ = self.signal(activations, component_ids)
+        self.signal_ = self.component_signal(activations, component_ids)
         ids, p = active_components(activations, component_ids, self.min_activation)
         if bump:
             if is_bump_onset(self._released, self.min_gap_frames):

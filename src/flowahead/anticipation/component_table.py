@@ -7,7 +7,12 @@ new ids appear. Pruned ids simply stop being looked up.
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
+
+from flowahead.anticipation.anticipator import Anticipator, needs_forecast
+from flowahead.errors import DataError, InvalidParameterError
 
 
 class ComponentTable:
@@ -75,7 +80,7 @@ def active_components(
     p = np.asarray(activations, dtype=np.float64).ravel()
     ids = np.asarray(component_ids, dtype=np.int64).ravel()
     if p.shape != ids.shape:
-        raise ValueError(
+        raise DataError(
             f"activations ({p.shape[0]}) and component_ids ({ids.shape[0]}) differ in length"
         )
     ok = np.isfinite(p)
@@ -88,37 +93,49 @@ def active_components(
     return ids[keep], p[keep] / p[keep].sum()
 
 
-class AnticipatorBase:
-    """What both collision anticipators share: the alarm flag and streaming over arrays."""
+class AnticipatorBase(Anticipator):
+    """What the anticipators over component activations share: they read the forecast's
+    activations p(j | x_t) and component ids, and stream over arrays."""
 
-    threshold: float
-    signal_: float
+    min_activation: float
 
     def _init_common(self, min_activation: float, threshold: float, min_gap_frames: int) -> None:
         """Check and set the settings every anticipator has; start with no press seen."""
         if min_gap_frames < 0:
-            raise ValueError(f"min_gap_frames must be at least 0, got {min_gap_frames}")
+            raise InvalidParameterError(f"min_gap_frames must be at least 0, got {min_gap_frames}")
         self.min_activation = float(min_activation)
         self.threshold = float(threshold)
         self.min_gap_frames = int(min_gap_frames)
         self._released: int | None = None  # released ticks since the last press
         self.signal_ = 0.0
 
-    def update(self, activations: np.ndarray, component_ids: np.ndarray, bump: bool) -> float:
-        raise NotImplementedError
+    @abstractmethod
+    def update_components(
+        self, activations: np.ndarray, component_ids: np.ndarray, bump: bool
+    ) -> float:
+        """Signal from the activations (what was learnt before), then learn the tick."""
 
-    @property
-    def alarm(self) -> bool:
-        """Whether the last signal reached the threshold."""
-        return self.signal_ >= self.threshold
+    @abstractmethod
+    def component_signal(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
+        """Signal from the activations, learning nothing."""
+
+    def update(self, flow, action, velocity, bump, forecast=None) -> float:
+        """The tick interface: reads ``forecast.activations`` and ``forecast.component_ids``."""
+        f = needs_forecast(forecast, type(self).__name__)
+        return self.update_components(f.activations, f.component_ids, bool(bump))
+
+    def signal(self, flow, action, velocity, forecast=None) -> float:
+        """The tick interface without learning."""
+        f = needs_forecast(forecast, type(self).__name__)
+        return self.component_signal(f.activations, f.component_ids)
 
     def run(
         self, activations: list[np.ndarray], component_ids: list[np.ndarray], bump: np.ndarray
     ) -> np.ndarray:
-        """update() along a stream; returns the (n,) signals."""
+        """update_components() along a stream; returns the (n,) signals."""
         return np.array(
             [
-                self.update(a, c, bool(b))
+                self.update_components(a, c, bool(b))
                 for a, c, b in zip(activations, component_ids, bump, strict=True)
             ]
         )

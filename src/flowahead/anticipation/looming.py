@@ -23,19 +23,26 @@ collision), are neither learnt nor counted, as in the other anticipators.
 from __future__ import annotations
 
 from collections import deque
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flowahead.anticipation.anticipator import Anticipator, StreamSpec, needs_forecast
 from flowahead.anticipation.collision import is_bump_onset
 from flowahead.anticipation.component_table import ComponentTable, active_components
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.grid import Grid
+
+if TYPE_CHECKING:
+    from flowahead.anticipation.forecast import Forecast
 
 #: Bin edges (1/s) of the largest upper-row expansion: floor and far walls sit below 0.2,
 #: an obstacle half a metre ahead at 0.3 m/s near 0.6.
 EXPANSION_BINS = (0.1, 0.2, 0.3, 0.45, 0.6, 0.8)
 
 
-def cell_centres(
-    grid: tuple[int, int], width: int, height: int, cx: float, cy: float
+def cell_offsets(
+    grid: Grid, width: int, height: int, cx: float, cy: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixel offsets from the principal point of the grid cells' column and row centres.
 
@@ -46,10 +53,8 @@ def cell_centres(
     y : (rows,) float
         Row centres minus cy.
     """
-    rows, cols = grid
-    x = (np.arange(cols) + 0.5) * width / cols - 0.5 - cx
-    y = (np.arange(rows) + 0.5) * height / rows - 0.5 - cy
-    return x, y
+    xs, ys = Grid.of(grid).cell_centres(width, height)
+    return xs - cx, ys - cy
 
 
 def _slopes(values: np.ndarray, coords: np.ndarray) -> np.ndarray:
@@ -79,7 +84,7 @@ def expansion_rates(
     flow : (rows, cols, 2) float
         Grid flow in pixels per frame (u, v); NaN cells are skipped.
     x_centres, y_centres : (cols,), (rows,) float
-        Cell centres in pixels from the principal point (see :func:`cell_centres`).
+        Cell centres in pixels from the principal point (see :func:`cell_offsets`).
     rate_hz : float
         Frame rate, turning per-frame slopes into per-second rates.
 
@@ -142,14 +147,14 @@ class LoomingFeatures:
         use_forecast: bool = False,
     ) -> None:
         if rate_hz <= 0:
-            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+            raise InvalidParameterError(f"rate_hz must be positive, got {rate_hz}")
         if smooth_frames < 1:
-            raise ValueError(f"smooth_frames must be at least 1, got {smooth_frames}")
-        self.grid = (int(grid[0]), int(grid[1]))
+            raise InvalidParameterError(f"smooth_frames must be at least 1, got {smooth_frames}")
+        self.grid = Grid.of(grid)
         self.rate_hz = float(rate_hz)
         self.smooth_frames = int(smooth_frames)
         self.use_forecast = bool(use_forecast)
-        self._x, self._y = cell_centres(self.grid, width, height, cx, cy)
+        self._x, self._y = cell_offsets(self.grid, width, height, cx, cy)
         self._upper_rows = max(1, self.grid[0] // 2)
         self.reset()
 
@@ -195,14 +200,17 @@ class LoomingFeatures:
         parts = [smooth, [upper, trend, speed, turn], bins]
         if self.use_forecast:
             if forecast is None:
-                raise ValueError("use_forecast=True needs the forecast flow grid")
+                raise DataError("use_forecast=True needs the forecast flow grid")
             ahead_du, ahead_dv = expansion_rates(forecast, self._x, self._y, self.rate_hz)
             parts += [ahead_du, ahead_dv, [ahead_du[: self._upper_rows].max()]]
         return np.concatenate(parts)
 
 
-class LoomingAnticipator:
-    """Online logistic collision signal from looming features (and component activations).
+class LoomingAnticipator(Anticipator):
+    """Online logistic collision signal from looming features (the ``"looming"`` anticipator).
+
+    The features are those of the flow now and, with ``use_forecast``, of the forecast flow
+    (``forecast.mean``); with ``use_components`` also the forecast's component activations.
 
     Parameters
     ----------
@@ -233,7 +241,17 @@ class LoomingAnticipator:
     n_bumps_ : int
     signal_ : float
         The last signal returned by update().
+
+    Examples
+    --------
+    >>> spec = StreamSpec.of(15.0, (4, 5), 320, 240)
+    >>> looming = LoomingAnticipator.for_stream(spec, use_forecast=False)
+    >>> flow = np.zeros((4, 5, 2))
+    >>> [looming.update(flow, 1, np.array([0.3, 0.0]), bump=False) for _ in range(2)]
+    [0.5, 0.5]
     """
+
+    name = "looming"
 
     def __init__(
         self,
@@ -248,13 +266,13 @@ class LoomingAnticipator:
         min_gap_frames: int = 15,
     ) -> None:
         if horizon_frames < 1:
-            raise ValueError(f"horizon_frames must be at least 1, got {horizon_frames}")
+            raise InvalidParameterError(f"horizon_frames must be at least 1, got {horizon_frames}")
         if learning_rate <= 0:
-            raise ValueError(f"learning_rate must be positive, got {learning_rate}")
+            raise InvalidParameterError(f"learning_rate must be positive, got {learning_rate}")
         if l2 < 0:
-            raise ValueError(f"l2 must be at least 0, got {l2}")
+            raise InvalidParameterError(f"l2 must be at least 0, got {l2}")
         if min_gap_frames < 0:
-            raise ValueError(f"min_gap_frames must be at least 0, got {min_gap_frames}")
+            raise InvalidParameterError(f"min_gap_frames must be at least 0, got {min_gap_frames}")
         self.features = features
         self.horizon_frames = int(horizon_frames)
         self.learning_rate = float(learning_rate)
@@ -304,6 +322,27 @@ class LoomingAnticipator:
             **options,
         )
 
+    @classmethod
+    def for_stream(
+        cls, spec: StreamSpec, *, use_forecast: bool = True, **options: Any
+    ) -> LoomingAnticipator:
+        """:meth:`for_recording` for a stream; by default it reads the forecast flow too."""
+        cam = spec.camera
+        return cls.for_recording(
+            spec.grid,
+            spec.width,
+            spec.height,
+            cam.cx,
+            cam.cy,
+            spec.rate_hz,
+            use_forecast=use_forecast,
+            **options,
+        )
+
+    def reset(self) -> None:
+        """A new recording: no smoothing across runs (what was learnt is kept)."""
+        self.features.reset()
+
     def _standardise(self, x: np.ndarray) -> np.ndarray:
         if self._n < 2:
             return np.zeros_like(x)
@@ -316,7 +355,7 @@ class LoomingAnticipator:
         if not self.use_components:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         if activations is None or component_ids is None:
-            raise ValueError("use_components=True needs activations and component_ids")
+            raise DataError("use_components=True needs activations and component_ids")
         ids, p = active_components(activations, component_ids, self.min_activation)
         return self._table.slots(ids), p
 
@@ -342,7 +381,26 @@ class LoomingAnticipator:
             np.add.at(g2, slots, gc * gc)
             w[slots] -= self.learning_rate * gc / np.sqrt(g2[slots])
 
-    def signal(
+    def _inputs(
+        self, forecast: Forecast | None
+    ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+        """(activations, component_ids, forecast mean) as far as the features read them."""
+        if not (self.use_components or self.features.use_forecast):
+            return None, None, None
+        f = needs_forecast(forecast, "LoomingAnticipator (use_forecast / use_components)")
+        return f.activations, f.component_ids, f.mean
+
+    def update(self, flow, action, velocity, bump, forecast=None) -> float:
+        """The tick interface: :meth:`update_arrays` with what it reads of ``forecast``."""
+        activations, ids, mean = self._inputs(forecast)
+        return self.update_arrays(flow, velocity, bool(bump), activations, ids, mean)
+
+    def signal(self, flow, action, velocity, forecast=None) -> float:
+        """The tick interface without learning: :meth:`signal_arrays`."""
+        activations, ids, mean = self._inputs(forecast)
+        return self.signal_arrays(flow, velocity, activations, ids, mean)
+
+    def signal_arrays(
         self,
         flow: np.ndarray,
         velocity: np.ndarray,
@@ -355,7 +413,7 @@ class LoomingAnticipator:
         slots, p = self._components(activations, component_ids)
         return self._predict(x, slots, p)
 
-    def update(
+    def update_arrays(
         self,
         flow: np.ndarray,
         velocity: np.ndarray,

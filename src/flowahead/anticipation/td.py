@@ -14,18 +14,22 @@ weight 0, pruned ones are never looked up again.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from flowahead.anticipation.anticipator import StreamSpec
 from flowahead.anticipation.collision import is_bump_onset
 from flowahead.anticipation.component_table import (
     AnticipatorBase,
     ComponentTable,
     active_components,
 )
+from flowahead.errors import InvalidParameterError
 
 
 class TDCollisionValue(AnticipatorBase):
-    """Collision signal learnt by TD(lambda) over component activations.
+    """Collision signal learnt by TD(lambda) over component activations (``"td"``).
 
     Parameters
     ----------
@@ -44,6 +48,8 @@ class TDCollisionValue(AnticipatorBase):
         Released ticks needed before a press counts as a new bump (15 = 1 s at 15 Hz).
     """
 
+    name = "td"
+
     def __init__(
         self,
         gamma: float = 0.965,
@@ -56,9 +62,9 @@ class TDCollisionValue(AnticipatorBase):
     ) -> None:
         for name, value in (("gamma", gamma), ("lam", lam)):
             if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value}")
+                raise InvalidParameterError(f"{name} must be in [0, 1], got {value}")
         if not 0.0 < alpha <= 1.0:
-            raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+            raise InvalidParameterError(f"alpha must be in (0, 1], got {alpha}")
         self.gamma = float(gamma)
         self.lam = float(lam)
         self.alpha = float(alpha)
@@ -77,14 +83,21 @@ class TDCollisionValue(AnticipatorBase):
             **options,
         )
 
-    def value(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
+    @classmethod
+    def for_stream(cls, spec: StreamSpec, **options: Any) -> TDCollisionValue:
+        """:meth:`for_rate` at the stream's rate."""
+        return cls.for_rate(spec.rate_hz, **options)
+
+    def component_signal(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
         """v(x) for the given activations, in [0, 1]."""
         ids, p = active_components(activations, component_ids, self.min_activation)
         if ids.size == 0:
             return 0.0
         return float(np.clip(p @ self._table.get("weight", ids), 0.0, 1.0))
 
-    def update(self, activations: np.ndarray, component_ids: np.ndarray, bump: bool) -> float:
+    def update_components(
+        self, activations: np.ndarray, component_ids: np.ndarray, bump: bool
+    ) -> float:
         """Signal for this tick (before learning), then one TD(lambda) step.
 
         The transition from the previous tick to this one has cumulant 1 and ends the

@@ -17,8 +17,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import ScalarFormatter
 
+from flowahead.files import atomic_path
+from flowahead.grid import Grid
 from flowahead.io.actions import ACTION_NAMES
-from flowahead.io.recording import atomic_path
 
 # One colour and marker per action, in ACTION_NAMES order; continuous commands are grey.
 ACTION_COLORS = ("#7f7f7f", "#2ca02c", "#d62728", "#1f77b4", "#ff7f0e")
@@ -478,15 +479,6 @@ def collision_figure(
     return fig
 
 
-def cell_centres(shape_hw: tuple[int, int], grid: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (x, y) of the grid cell centres, each (rows, cols)."""
-    h, w = shape_hw
-    rows, cols = grid
-    x = (np.arange(cols) + 0.5) * w / cols - 0.5
-    y = (np.arange(rows) + 0.5) * h / rows - 0.5
-    return np.meshgrid(x, y)
-
-
 def frames_with_flow_figure(
     images: Sequence[np.ndarray],
     observed: np.ndarray,
@@ -522,7 +514,7 @@ def frames_with_flow_figure(
         ax = axes[i]
         img = images[i]
         ax.imshow(img)
-        x, y = cell_centres(img.shape[:2], grid)
+        x, y = np.meshgrid(*Grid.of(grid).cell_centres(img.shape[1], img.shape[0]))
         # Observed drawn wide and predicted narrow on top, so both stay visible when they agree.
         for field, color, label, width in (
             (observed[i], "white", "observed", 0.012),
