@@ -1,13 +1,20 @@
 """The ``flowahead`` command. It only parses arguments and calls into the library.
 
 Each verb lives in ``flowahead.commands.<module>`` and registers itself through a
-``register(app)`` function; errors the library raises for bad input are printed as one
-line (``error: ...``) with exit status 2, never as a traceback.
+``register(app)`` function. Command modules import only typer at the top and the library
+inside the command functions, so ``flowahead --help`` starts in a fraction of a second
+(see tests/cli/test_startup.py).
+
+Errors: a :class:`~flowahead.errors.FlowaheadError` (bad input, named by its message) is
+printed as one line, ``error: ...``, with exit status 2. Any other exception is a bug in
+flowahead: its traceback is printed, then a line asking to report it, exit status 1.
+An interrupt (Ctrl-C) exits with status 130.
 """
 
 from __future__ import annotations
 
 import sys
+import traceback
 from importlib import import_module
 
 import typer
@@ -23,6 +30,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
 
 # Modules under flowahead.commands that define verbs; each has register(app).
@@ -48,20 +56,35 @@ for _name in COMMAND_MODULES:
     import_module(f"flowahead.commands.{_name}").register(app)
 
 
+BUG_MESSAGE = (
+    "This is a bug in flowahead {version}; please report it with the traceback above "
+    "and the command line you ran."
+)
+
+
+def error_line(exc: BaseException) -> str:
+    """The one line a user error is reported as: ``error: <first line of its message>``."""
+    text = str(exc).strip()
+    return f"error: {text.splitlines()[0] if text else type(exc).__name__}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the CLI, turning user-facing errors into one line on stderr."""
+    """Entry point: run the CLI; return its exit status (0, 1 bug, 2 bad input, 130)."""
     try:
         app(args=argv, prog_name="flowahead", standalone_mode=True)
     except SystemExit as exc:  # typer/click exit normally through SystemExit
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)
-    except (FlowaheadError, ValueError, FileNotFoundError, PermissionError, KeyError) as exc:
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"error: {message}", file=sys.stderr)
+    except FlowaheadError as exc:
+        print(error_line(exc), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Exception:
+        traceback.print_exc()
+        print(BUG_MESSAGE.format(version=__version__), file=sys.stderr)
+        return 1
     return 0
 
 

@@ -30,3 +30,19 @@ class RecordingError(FlowaheadError, ValueError):
 
 class BagError(FlowaheadError, ValueError):
     """A ROS bag cannot be imported (missing topic, unknown encoding, truncated file)."""
+
+
+class InputNotFoundError(FlowaheadError, FileNotFoundError):
+    """An input file (an image, a ``.flo`` file, a model) does not exist; the message names it.
+
+    It is a FileNotFoundError too, so ``except FileNotFoundError`` still catches it.
+    """
+
+
+class RecordingNotFoundError(RecordingError, InputNotFoundError):
+    """A Recording file does not exist (``recording not found: PATH``).
+
+    >>> err = RecordingNotFoundError("recording not found: run.h5")
+    >>> isinstance(err, RecordingError), isinstance(err, FileNotFoundError)
+    (True, True)
+    """

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from matplotlib.path import Path as MplPath
 
+from flowahead.camera import Intrinsics
 from flowahead.sim import RobotEnv, SimConfig
-from flowahead.sim.renderer import RgbdRenderer, camera_pose, intrinsics
+from flowahead.sim.renderer import RgbdRenderer, camera_pose
 
 W, H, FOVY = 160, 120, 50.0
 MARKER_HALF, MARKER_THICK = 0.15, 0.001
@@ -32,8 +33,8 @@ def _marker_scene(marker_xyz, cam_xyaxes="1 0 0 0 0.2 0.98") -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(xml)
 
 
-def _project(pose: np.ndarray, point: np.ndarray, K: tuple) -> np.ndarray:
-    fx, fy, cx, cy = K
+def _project(pose: np.ndarray, point: np.ndarray, cam: Intrinsics) -> np.ndarray:
+    fx, fy, cx, cy = cam.fx, cam.fy, cam.cx, cam.cy
     p = np.linalg.inv(pose) @ np.append(point, 1.0)
     return np.array([fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy]), p[2]
 
@@ -55,7 +56,7 @@ def test_known_world_point_lands_where_intrinsics_and_pose_say(marker):
     image, depth = renderer.render(data)
     renderer.close()
     pose = camera_pose(data, 0)
-    K = intrinsics(W, H, FOVY)
+    K = Intrinsics.from_fov(W, H, fovy_deg=FOVY)
     x, y, z = marker
     front = y - MARKER_THICK
     corners = [
@@ -110,7 +111,8 @@ def test_robot_camera_backprojects_floor_to_z0_and_pose_is_opencv():
     depth = obs["depth"]
     vs, us = np.mgrid[60:72, 0:96]
     z = depth[vs, us].astype(float)
-    rays = np.stack([(us - env.cx) / env.fx, (vs - env.cy) / env.fy, np.ones_like(z)], -1)
+    cam = env.camera
+    rays = np.stack([(us - cam.cx) / cam.fx, (vs - cam.cy) / cam.fy, np.ones_like(z)], -1)
     world = (rays * z[..., None]) @ R.T + pose[:3, 3]
     floor = np.abs(world[..., 2]) < 0.05
     assert floor.mean() > 0.5  # most of the bottom rows see the floor...

@@ -9,7 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from flowahead.vision import parse_grid, sample_grid
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.grid import Grid
+from flowahead.vision import sample_grid
 
 
 def _cells(h, w, rows, cols):
@@ -87,9 +89,21 @@ def test_bad_arguments_raise_value_errors():
         sample_grid(flow, min_valid=2)
 
 
-def test_parse_grid_is_cols_by_rows():
-    assert parse_grid("5x4") == (4, 5)
-    assert parse_grid("8X2") == (2, 8)
+def test_grid_parse_is_cols_by_rows():
+    assert Grid.parse("5x4") == (4, 5)
+    assert Grid.parse("8X2") == (2, 8)
     for bad in ("5", "0x4", "ax4", "5x4x2"):
-        with pytest.raises(ValueError, match="COLSxROWS"):
-            parse_grid(bad)
+        with pytest.raises(InvalidParameterError, match="COLSxROWS"):
+            Grid.parse(bad)
+
+
+def test_sample_grid_takes_a_grid_or_rows_and_cols():
+    flow = np.dstack([np.arange(48.0).reshape(6, 8), np.zeros((6, 8))])
+    by_grid = sample_grid(flow, Grid(2, 4))
+    assert by_grid.shape == (2, 4, 2)
+    np.testing.assert_array_equal(by_grid, sample_grid(flow, 2, 4))
+    np.testing.assert_array_equal(by_grid, sample_grid(flow, (2, 4)))
+    with pytest.raises(InvalidParameterError, match="positive"):
+        sample_grid(flow, 0, 4)
+    with pytest.raises(DataError, match="does not fit"):
+        sample_grid(flow, Grid(7, 4))

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import typer
 
-from flowahead.evaluation.flow_extraction import extract_flow, flow_for_image_pair
-from flowahead.vision import parse_grid
+from flowahead.errors import InvalidParameterError
 
 HELP = """Compute optical flow.
 
@@ -22,7 +21,12 @@ FRAME1 FRAME2: dense flow between two images; --out writes a .flo file, \
 def flow(
     inputs: list[Path] = typer.Argument(..., help="REC.h5, or FRAME1 FRAME2 (images)."),
     method: str = typer.Option("dis", "--method", "-m", help="dis, farneback or phase."),
-    grid: str = typer.Option("5x4", "--grid", help="Grid as COLSxROWS (Recordings only)."),
+    grid: str | None = typer.Option(
+        None,
+        "--grid",
+        help="Grid as COLSxROWS (Recordings only; default: the paper's 5x4).",
+        show_default=False,
+    ),
     preset: str | None = typer.Option(None, "--preset", help="DIS preset: ultrafast|fast|medium."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Output Recording or .flo file."),
     truth: Path | None = typer.Option(None, "--truth", help="Ground-truth .flo (image pairs)."),
@@ -30,13 +34,26 @@ def flow(
     """Compute optical flow for a Recording or an image pair."""
     options = {} if preset is None else {"preset": preset}
     if preset is not None and method != "dis":
-        raise ValueError(f"--preset applies to --method dis, not {method!r}")
+        raise InvalidParameterError(f"--preset applies to --method dis, not {method!r}")
     if len(inputs) == 1:
+        from flowahead.evaluation.flow_extraction import extract_flow
+
         if truth is not None:
-            raise ValueError("--truth applies to image pairs; a Recording brings its own flow_gt")
-        path = extract_flow(inputs[0], method, parse_grid(grid), out=out, **options)
-        typer.echo(f"wrote flow ({grid} grid, method {method}) to {path}")
+            raise InvalidParameterError(
+                "--truth applies to image pairs; a Recording brings its own flow_gt"
+            )
+        from flowahead.grid import DEFAULT_GRID, Grid
+
+        cells = DEFAULT_GRID if grid is None else Grid.parse(grid)
+        path = extract_flow(inputs[0], method, cells, out=out, **options)
+        typer.echo(f"wrote flow ({cells} grid, method {method}) to {path}")
     elif len(inputs) == 2:
+        from flowahead.evaluation.flow_extraction import flow_for_image_pair
+
+        if out is None and truth is None:
+            raise InvalidParameterError(
+                "nothing to do: give --out F.flo to write the flow and/or --truth GT.flo"
+            )
         result = flow_for_image_pair(*inputs, method, out=out, truth=truth, **options)
         if out is not None:
             typer.echo(f"wrote {out} ({result['ms']:.1f} ms)")
@@ -46,7 +63,7 @@ def flow(
                 f"density {100 * result['density']:.1f}%"
             )
     else:
-        raise ValueError(f"give one Recording or two images, got {len(inputs)} paths")
+        raise InvalidParameterError(f"give one Recording or two images, got {len(inputs)} paths")
 
 
 def register(app: typer.Typer) -> None:

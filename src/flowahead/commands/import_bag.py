@@ -8,10 +8,6 @@ from pathlib import Path
 
 import typer
 
-from flowahead.io.actions import ACTION_NAMES
-from flowahead.io.bags import import_bags
-from flowahead.io.recording import Recording
-
 HELP = """Import ROS bags into a Recording on the camera's clock.
 
 BAG...: ROS1 .bag files, ROS2 bag folders, or .db3/.mcap files; several are consecutive \
@@ -50,6 +46,10 @@ def import_bag(
     ),
 ) -> None:
     """Import ROS bags into a Recording."""
+    from flowahead.io.actions import ACTION_NAMES
+    from flowahead.io.bags import import_bags
+    from flowahead.io.recording import Recording
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         path = import_bags(

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from flowahead.errors import InvalidParameterError
+
 
 def topdown_path(out: Path) -> Path:
     """REC.topdown.png beside REC.h5."""
@@ -51,9 +53,9 @@ def register(app: typer.Typer) -> None:
             driver_seed=driver_seed,
         )
         if out.suffix.lower() not in (".h5", ".hdf5"):
-            raise ValueError(f"--out must end in .h5 or .hdf5, got '{out}'")
+            raise InvalidParameterError(f"--out must end in .h5 or .hdf5, got '{out}'")
         if video and no_images:
-            raise ValueError("--video needs images; drop --no-images")
+            raise InvalidParameterError("--video needs images; drop --no-images")
         path = simulate(
             config, minutes, out, images=not no_images, depth=not (no_images or no_depth)
         )

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.camera import Intrinsics
 from flowahead.errors import BagError
 from flowahead.io import bag_messages as bm
 from flowahead.io.actions import ACTION_COMMANDS, action_from_command
@@ -52,16 +53,6 @@ class BagImportWarning(UserWarning):
     """Something the import had to assume (default intrinsics, a missing stream)."""
 
 
-def default_intrinsics(width: int, height: int) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) of a pinhole camera with :data:`DEFAULT_HFOV_DEG`, square pixels.
-
-    The principal point is the image centre with pixel centres at integer coordinates,
-    ((W - 1) / 2, (H - 1) / 2), as in OpenCV.
-    """
-    fx = (width / 2.0) / math.tan(math.radians(DEFAULT_HFOV_DEG) / 2.0)
-    return fx, fx, (width - 1) / 2.0, (height - 1) / 2.0
-
-
 def _intrinsics(scan: Scan, topics: BagTopics, width: int, height: int) -> dict[str, Any]:
     """Camera attributes for the images (fx, fy, cx, cy, intrinsics_source, distortion)."""
     cal = scan.camera_info
@@ -73,8 +64,9 @@ def _intrinsics(scan: Scan, topics: BagTopics, width: int, height: int) -> dict[
         )
         source = f"default {DEFAULT_HFOV_DEG:g} deg horizontal field of view ({why})"
         warnings.warn(f"camera intrinsics: {source}", BagImportWarning, stacklevel=4)
-        fx, fy, cx, cy = default_intrinsics(width, height)
-        return {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "intrinsics_source": source}
+        # Square pixels, principal point at the image centre ((W - 1) / 2, (H - 1) / 2).
+        camera = Intrinsics.from_fov(width, height, hfov_deg=DEFAULT_HFOV_DEG)
+        return {**camera.as_attrs(), "intrinsics_source": source}
     fx, fy, cx, cy = cal.fx, cal.fy, cal.cx, cal.cy
     source = f"camera_info {topics.camera_info}"
     if (cal.width, cal.height) not in ((width, height), (0, 0)):

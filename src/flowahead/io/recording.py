@@ -20,7 +20,10 @@ import hdf5plugin
 import numpy as np
 
 from flowahead import __version__
-from flowahead.errors import RecordingError
+from flowahead.camera import Intrinsics
+from flowahead.errors import RecordingError, RecordingNotFoundError
+from flowahead.files import atomic_path, temp_path
+from flowahead.grid import Grid
 from flowahead.io.actions import ACTION_NAMES
 
 REQUIRED_STREAMS = ("time", "action", "command", "velocity", "bump")
@@ -59,8 +62,7 @@ def _trailing_shape(name: str, attrs: Mapping[str, Any]) -> tuple[int, ...] | No
     if name in ("flow", "flow_gt"):
         if "grid" not in attrs:
             return None
-        rows, cols = (int(x) for x in np.asarray(attrs["grid"]).ravel())
-        return (rows, cols, 2)
+        return (*Grid.of(attrs["grid"]), 2)
     raise KeyError(name)
 
 
@@ -144,29 +146,10 @@ def _frame_compression() -> dict[str, Any]:
     return dict(hdf5plugin.Blosc(cname="lz4", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE))
 
 
-def _temp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _temp_path(path)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-
-
 def _open_for_read(path: str | os.PathLike[str]) -> h5py.File:
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"recording not found: {path}")
+        raise RecordingNotFoundError(f"recording not found: {path}")
     try:
         return h5py.File(path, "r")
     except OSError as exc:
@@ -243,20 +226,19 @@ class Recording:
         return float(self.attrs["rate_hz"])
 
     @property
-    def grid(self) -> tuple[int, int] | None:
-        """(rows, cols) of the flow grid, if the Recording has flow."""
-        if "grid" not in self.attrs:
-            return None
-        rows, cols = (int(x) for x in np.asarray(self.attrs["grid"]).ravel())
-        return rows, cols
+    def grid(self) -> Grid | None:
+        """The flow grid (rows, cols), if the Recording has flow."""
+        return Grid.of(self.attrs["grid"]) if "grid" in self.attrs else None
+
+    @property
+    def camera(self) -> Intrinsics:
+        """Camera intrinsics fx, fy, cx, cy."""
+        return Intrinsics.from_attrs(self.attrs)
 
     @property
     def intrinsics(self) -> np.ndarray:
         """3x3 pinhole camera matrix from fx, fy, cx, cy."""
-        a = self.attrs
-        return np.array(
-            [[a["fx"], 0.0, a["cx"]], [0.0, a["fy"], a["cy"]], [0.0, 0.0, 1.0]], dtype=np.float64
-        )
+        return self.camera.matrix()
 
     def has(self, name: str) -> bool:
         """Whether the stream exists (in memory or in the file)."""
@@ -406,7 +388,7 @@ class RecordingWriter:
             raise RecordingError(f"RecordingWriter: unknown stream(s) {sorted(unknown)}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = _temp_path(self.path)
+        self._tmp = temp_path(self.path)
         self._attrs = dict(attrs)
         self._names = (*REQUIRED_STREAMS, *streams)
         self._h5: h5py.File | None = h5py.File(self._tmp, "w")

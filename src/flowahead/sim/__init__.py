@@ -9,8 +9,21 @@ from __future__ import annotations
 
 import os
 
-# Headless rendering: must be set before mujoco is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
+
+def use_headless_gl() -> str:
+    """Render without a display: MuJoCo's OpenGL backend is EGL unless ``MUJOCO_GL`` is set.
+
+    It must run before mujoco is first imported. Importing ``flowahead.sim`` (any of its
+    modules) calls it first; a process that imports mujoco some other way (a Dask worker,
+    a script) calls it itself. Returns the backend in use.
+
+    >>> use_headless_gl() == os.environ["MUJOCO_GL"]
+    True
+    """
+    return os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+use_headless_gl()
 
 from flowahead.sim.config import SimConfig  # noqa: E402
 from flowahead.sim.driver import DriverSettings, JoystickDriver  # noqa: E402
@@ -22,6 +35,7 @@ from flowahead.sim.video import write_video  # noqa: E402
 from flowahead.sim.world import RoomLayout, generate_room  # noqa: E402
 
 __all__ = [
+    "use_headless_gl",
     "DriverSettings",
     "JoystickDriver",
     "RobotEnv",

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
 from flowahead.sim.robot import AXLE_TRACK, WHEEL_RADIUS
 
 
@@ -46,11 +47,13 @@ class ActuationModel:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.delay_s) and self.delay_s >= 0.0):
-            raise ValueError(
+            raise InvalidParameterError(
                 f"actuation delay must be a non-negative number of seconds, got {self.delay_s}"
             )
         if not self.tau_s > 0.0:
-            raise ValueError(f"actuation time constant must be positive, got {self.tau_s}")
+            raise InvalidParameterError(
+                f"actuation time constant must be positive, got {self.tau_s}"
+            )
 
     def reset(self) -> None:
         """Stand still with nothing in the pipeline."""

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from flowahead.errors import InvalidParameterError
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -66,17 +68,21 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         if int(self.world_seed) != self.world_seed or self.world_seed < 0:
-            raise ValueError(f"world_seed must be a non-negative integer, got {self.world_seed}")
+            raise InvalidParameterError(
+                f"world_seed must be a non-negative integer, got {self.world_seed}"
+            )
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 120.0):
-            raise ValueError(f"rate_hz must be between 1 and 120, got {self.rate_hz}")
+            raise InvalidParameterError(f"rate_hz must be between 1 and 120, got {self.rate_hz}")
         if not (16 <= int(self.width) <= 4096 and 16 <= int(self.height) <= 4096):
-            raise ValueError(f"image size must be 16..4096 pixels, got {self.width}x{self.height}")
+            raise InvalidParameterError(
+                f"image size must be 16..4096 pixels, got {self.width}x{self.height}"
+            )
         if not (math.isfinite(self.actuation_delay_s) and 0.0 <= self.actuation_delay_s <= 10.0):
-            raise ValueError(
+            raise InvalidParameterError(
                 f"actuation_delay_s must be between 0 and 10 seconds, got {self.actuation_delay_s}"
             )
         if not 1.0 <= self.fovy_deg <= 170.0:
-            raise ValueError(f"fovy_deg must be between 1 and 170, got {self.fovy_deg}")
+            raise InvalidParameterError(f"fovy_deg must be between 1 and 170, got {self.fovy_deg}")
 
     @property
     def substeps(self) -> int:

@@ -95,9 +95,18 @@ class JoystickDriver:
 
     Examples
     --------
-    >>> driver = JoystickDriver(seed=1, rate_hz=15.0)  # doctest: +SKIP
-    >>> action = driver.act(bump=obs["bump"], velocity=obs["velocity"],
-    ...                     ranges=env.ranges(driver.bearings))
+    In a simulation the inputs come from :class:`~flowahead.sim.RobotEnv`:
+    ``driver.act(bump=obs["bump"], velocity=obs["velocity"], ranges=env.ranges(driver.bearings))``.
+    Here the robot stands in open space, 5 m from everything:
+
+    >>> driver = JoystickDriver(seed=1, rate_hz=15.0)
+    >>> still, open_space = np.zeros(2), np.full(len(driver.bearings), 5.0)
+    >>> actions = [driver.act(bump=False, velocity=still, ranges=open_space) for _ in range(8)]
+    >>> [ACTION_NAMES[a] for a in actions[5:]]
+    ['stop', 'forward', 'forward']
+    >>> driver.reset()  # the same seed replays the same choices
+    >>> actions == [driver.act(bump=False, velocity=still, ranges=open_space) for _ in range(8)]
+    True
     """
 
     seed: int

@@ -7,24 +7,22 @@ bumpers; ``info`` carries simulator ground truth.
 
 from __future__ import annotations
 
-import os
+from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
 
-from typing import Any  # noqa: E402
-
-import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from gymnasium import spaces  # noqa: E402
-
-from flowahead.io.actions import ACTION_COMMANDS  # noqa: E402
-from flowahead.sim.actuation import ActuationModel, WheelEncoders  # noqa: E402
-from flowahead.sim.config import SimConfig  # noqa: E402
-from flowahead.sim.model import build_model  # noqa: E402
-from flowahead.sim.renderer import RgbdRenderer, camera_pose, intrinsics  # noqa: E402
-from flowahead.sim.robot import COLLISION_GROUP, CameraMount  # noqa: E402
-from flowahead.sim.world import RoomLayout, generate_room  # noqa: E402
+from flowahead.camera import Intrinsics
+from flowahead.errors import InvalidParameterError
+from flowahead.io.actions import ACTION_COMMANDS
+from flowahead.sim.actuation import ActuationModel, WheelEncoders
+from flowahead.sim.config import SimConfig
+from flowahead.sim.model import build_model
+from flowahead.sim.renderer import RgbdRenderer, camera_pose
+from flowahead.sim.robot import COLLISION_GROUP, CameraMount
+from flowahead.sim.world import RoomLayout, generate_room
 
 MAX_LINEAR = 1.0  # m/s, bounds of the continuous action space
 MAX_ANGULAR = 2.0  # rad/s
@@ -35,18 +33,22 @@ def parse_action(action: Any) -> tuple[int, np.ndarray]:
 
     Raises
     ------
-    ValueError
+    InvalidParameterError
         For anything else, naming what was given.
     """
     arr = np.asarray(action)
     if arr.ndim == 0 and arr.dtype.kind in "iub":
         idx = int(arr)
         if not 0 <= idx < len(ACTION_COMMANDS):
-            raise ValueError(f"action index must be 0..{len(ACTION_COMMANDS) - 1}, got {idx}")
+            raise InvalidParameterError(
+                f"action index must be 0..{len(ACTION_COMMANDS) - 1}, got {idx}"
+            )
         return idx, ACTION_COMMANDS[idx].astype(np.float64)
     if arr.shape == (2,) and arr.dtype.kind in "iuf" and np.all(np.isfinite(arr)):
         return -1, arr.astype(np.float64)
-    raise ValueError(f"action must be an index 0..4 or a finite (v, w) pair, got {action!r}")
+    raise InvalidParameterError(
+        f"action must be an index 0..4 or a finite (v, w) pair, got {action!r}"
+    )
 
 
 class RobotEnv(gym.Env):
@@ -76,7 +78,9 @@ class RobotEnv(gym.Env):
     def __init__(self, config: SimConfig | None = None, *, render_mode: str | None = None):
         self.config = config or SimConfig()
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise InvalidParameterError(
+                f"render_mode must be None or 'rgb_array', got {render_mode!r}"
+            )
         self.render_mode = render_mode
         cfg = self.config
         self.metadata = {**self.metadata, "render_fps": cfg.rate_hz}
@@ -99,7 +103,7 @@ class RobotEnv(gym.Env):
         self._robot_geoms = self.model.geom_bodyid == self._robot_body
         walker = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "walker")
         self._walker_mocap = int(self.model.body_mocapid[walker]) if walker >= 0 else -1
-        self.fx, self.fy, self.cx, self.cy = intrinsics(cfg.width, cfg.height, cfg.fovy_deg)
+        self.camera = Intrinsics.from_fov(cfg.width, cfg.height, fovy_deg=cfg.fovy_deg)
         self._actuation = ActuationModel(
             cfg.actuation_delay_s, cfg.response_time_s, cfg.max_linear_accel, cfg.max_angular_accel
         )
@@ -184,7 +188,9 @@ class RobotEnv(gym.Env):
             pose = self.layout.free_pose(self.np_random)
         pose = np.asarray(pose, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise ValueError(f"options['pose'] must be a finite (x, y, yaw), got {pose!r}")
+            raise InvalidParameterError(
+                f"options['pose'] must be a finite (x, y, yaw), got {pose!r}"
+            )
         self.data.qpos[:3] = pose
         self._actuation.reset()
         self._frame = 0

@@ -7,17 +7,13 @@ Textures are generated per room from the world seed (:mod:`flowahead.sim.texture
 
 from __future__ import annotations
 
-import os
+import mujoco
+import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from flowahead.sim.geometry import TexturedMesh, box_mesh, cylinder_mesh  # noqa: E402
-from flowahead.sim.robot import COLLISION_GROUP, CameraMount, add_robot  # noqa: E402
-from flowahead.sim.textures import make_texture  # noqa: E402
-from flowahead.sim.world import MATERIAL_OF, Piece, RoomLayout  # noqa: E402
+from flowahead.sim.geometry import TexturedMesh, box_mesh, cylinder_mesh
+from flowahead.sim.robot import COLLISION_GROUP, CameraMount, add_robot
+from flowahead.sim.textures import make_texture
+from flowahead.sim.world import MATERIAL_OF, Piece, RoomLayout
 
 TEXTURE_SIZE = 512
 # Metres covered by one repeat of each material's texture.

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.io.actions import ACTION_COMMANDS
 from flowahead.io.recording import RecordingWriter
 from flowahead.progress import make_progress
@@ -30,10 +31,7 @@ def recording_attrs(env: RobotEnv) -> dict[str, Any]:
         "rate_hz": float(cfg.rate_hz),
         "width": int(cfg.width),
         "height": int(cfg.height),
-        "fx": env.fx,
-        "fy": env.fy,
-        "cx": env.cx,
-        "cy": env.cy,
+        **env.camera.as_attrs(),
         "world_seed": int(cfg.world_seed),
         "actuation_delay_s": float(cfg.actuation_delay_s),
         "driver_seed": int(cfg.resolved_driver_seed),
@@ -147,10 +145,10 @@ def simulate(
         The written Recording.
     """
     if not (math.isfinite(minutes) and minutes > 0):
-        raise ValueError(f"minutes must be a positive number, got {minutes}")
+        raise InvalidParameterError(f"minutes must be a positive number, got {minutes}")
     extra_streams = tuple(extra_streams)
     if extra_streams and frame_hook is None:
-        raise ValueError(f"extra_streams {list(extra_streams)} need a frame_hook")
+        raise InvalidParameterError(f"extra_streams {list(extra_streams)} need a frame_hook")
     n_frames = frames_of(minutes, config.rate_hz)
     render = images or depth or frame_hook is not None
     if config.render != render:
@@ -190,7 +188,7 @@ def simulate(
                     extra = frame_hook(n, obs, info)
                     missing = [name for name in extra_streams if name not in extra]
                     if missing:
-                        raise ValueError(f"frame_hook returned no value for {missing} at frame {n}")
+                        raise DataError(f"frame_hook returned no value for {missing} at frame {n}")
                     frame.update({name: extra[name] for name in extra_streams})
                 writer.append(**frame)
                 stop.check()

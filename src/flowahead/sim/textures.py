@@ -12,6 +12,8 @@ import colorsys
 
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
+
 TEXTURE_KINDS = ("floor", "wall", "ceiling", "wood", "fabric", "metal", "plastic", "person")
 
 
@@ -117,7 +119,9 @@ def make_texture(rng: np.random.Generator, kind: str, size: int = 512) -> np.nda
         (size, size, 3) uint8, seamlessly tileable.
     """
     if kind not in TEXTURE_KINDS:
-        raise ValueError(f"unknown texture kind '{kind}', expected one of {TEXTURE_KINDS}")
+        raise InvalidParameterError(
+            f"unknown texture kind '{kind}', expected one of {TEXTURE_KINDS}"
+        )
     coarse = fractal_noise(rng, size, beta=2.0)
     fine = _sharpen(fractal_noise(rng, size, beta=0.9), 3.0)
     spots = _spots(rng, size, count=size * size // 400, radius=(1, 7))

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
+
 WALL_THICKNESS = 0.12
 # Free space kept around every free-standing piece so the robot can pass between them.
 PASSAGE = 0.75
@@ -221,7 +223,7 @@ def generate_room(seed: int) -> RoomLayout:
     RoomLayout
     """
     if int(seed) < 0:
-        raise ValueError(f"world_seed must be non-negative, got {seed}")
+        raise InvalidParameterError(f"world_seed must be non-negative, got {seed}")
     rng = np.random.default_rng([int(seed), 0x5EED])
     width = float(rng.uniform(5.5, 9.0))
     depth = float(rng.uniform(4.5, 7.5))

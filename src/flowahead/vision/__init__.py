@@ -2,50 +2,56 @@
 
 Flow estimators (OpenCV DIS and Farneback, the paper's phase-based method), ground-truth
 flow from depth and camera poses, grid sampling, Middlebury metrics and ``.flo`` files.
-This package imports nothing else of flowahead.
+This package imports nothing else of flowahead but the foundation modules (grid, errors,
+files).
+
+Names are imported on first use, so that ``flowahead.vision.metrics`` or ``.flo`` can be
+used without loading OpenCV.
 """
 
-from flowahead.vision.estimators import METHODS, VARIANTS, FlowEstimator, make_estimator
-from flowahead.vision.extraction import GridFlowExtractor
-from flowahead.vision.flo import read_flo, write_flo
-from flowahead.vision.frames import to_gray
-from flowahead.vision.grid import DEFAULT_GRID, REDUCERS, parse_grid, sample_grid
-from flowahead.vision.ground_truth import ground_truth_flow
-from flowahead.vision.metrics import (
-    aae,
-    aepe,
-    angular_errors,
-    density,
-    endpoint_errors,
-    flow_errors,
-)
-from flowahead.vision.opencv_flow import DIS_PRESETS, DISFlow, FarnebackFlow
-from flowahead.vision.phase import PhaseFlow
-from flowahead.vision.visualize import flow_to_rgb
+from __future__ import annotations
 
-__all__ = [
-    "DEFAULT_GRID",
-    "DIS_PRESETS",
-    "DISFlow",
-    "FarnebackFlow",
-    "FlowEstimator",
-    "GridFlowExtractor",
-    "METHODS",
-    "PhaseFlow",
-    "REDUCERS",
-    "VARIANTS",
-    "aae",
-    "aepe",
-    "angular_errors",
-    "density",
-    "endpoint_errors",
-    "flow_errors",
-    "flow_to_rgb",
-    "ground_truth_flow",
-    "make_estimator",
-    "parse_grid",
-    "read_flo",
-    "sample_grid",
-    "to_gray",
-    "write_flo",
-]
+from importlib import import_module
+from typing import Any
+
+# Public name -> the module that defines it.
+_EXPORTS = {
+    "DEFAULT_GRID": "flowahead.grid",  # re-exported until every caller uses flowahead.grid
+    "Grid": "flowahead.grid",
+    "DIS_PRESETS": "flowahead.vision.opencv_flow",
+    "DISFlow": "flowahead.vision.opencv_flow",
+    "FarnebackFlow": "flowahead.vision.opencv_flow",
+    "FlowEstimator": "flowahead.vision.estimators",
+    "METHODS": "flowahead.vision.estimators",
+    "VARIANTS": "flowahead.vision.estimators",
+    "make_estimator": "flowahead.vision.estimators",
+    "GridFlowExtractor": "flowahead.vision.extraction",
+    "PhaseFlow": "flowahead.vision.phase",
+    "REDUCERS": "flowahead.vision.grid",
+    "sample_grid": "flowahead.vision.grid",
+    "aae": "flowahead.vision.metrics",
+    "aepe": "flowahead.vision.metrics",
+    "angular_errors": "flowahead.vision.metrics",
+    "density": "flowahead.vision.metrics",
+    "endpoint_errors": "flowahead.vision.metrics",
+    "flow_errors": "flowahead.vision.metrics",
+    "flow_to_rgb": "flowahead.vision.visualize",
+    "ground_truth_flow": "flowahead.vision.ground_truth",
+    "read_flo": "flowahead.vision.flo",
+    "write_flo": "flowahead.vision.flo",
+    "to_gray": "flowahead.vision.frames",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'flowahead.vision' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})

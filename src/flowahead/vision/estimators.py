@@ -6,6 +6,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
 from flowahead.vision.opencv_flow import DIS_PRESETS, DISFlow, FarnebackFlow
 from flowahead.vision.phase import PhaseFlow
 
@@ -48,7 +49,7 @@ def make_estimator(method: str, **options: Any) -> FlowEstimator:
 
     Raises
     ------
-    ValueError
+    InvalidParameterError
         For an unknown method, preset or option, naming it and the choices.
     """
     if method in VARIANTS and method not in METHODS:
@@ -57,14 +58,16 @@ def make_estimator(method: str, **options: Any) -> FlowEstimator:
     if method == "dis":
         preset = options.pop("preset", "fast")
         if preset not in DIS_PRESETS:
-            raise ValueError(
+            raise InvalidParameterError(
                 f"unknown DIS preset {preset!r}; choose one of {', '.join(DIS_PRESETS)}"
             )
         return DISFlow(preset, **options)
     builders = {"farneback": FarnebackFlow, "phase": PhaseFlow}
     if method not in builders:
-        raise ValueError(f"unknown flow method {method!r}; choose one of {', '.join(METHODS)}")
+        raise InvalidParameterError(
+            f"unknown flow method {method!r}; choose one of {', '.join(METHODS)}"
+        )
     try:
         return builders[method](**options)
     except TypeError as exc:  # an option the constructor does not take
-        raise ValueError(f"{method}: {exc}") from None
+        raise InvalidParameterError(f"{method}: {exc}") from None

@@ -6,9 +6,11 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.errors import DataError
+from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.vision.estimators import FlowEstimator, make_estimator
 from flowahead.vision.frames import to_gray
-from flowahead.vision.grid import DEFAULT_GRID, sample_grid
+from flowahead.vision.grid import sample_grid
 from flowahead.vision.ground_truth import ground_truth_flow
 
 
@@ -19,8 +21,9 @@ class GridFlowExtractor:
     ----------
     method : str or FlowEstimator
         Estimator name for :func:`~flowahead.vision.make_estimator`, or an estimator.
-    grid : (rows, cols)
-        Grid size (default 4 rows x 5 columns).
+    grid : Grid or (rows, cols)
+        Grid size (default :data:`~flowahead.grid.DEFAULT_GRID`, 4 rows x 5 columns);
+        stored as a :class:`~flowahead.grid.Grid`.
     reducer, min_valid
         Passed to :func:`~flowahead.vision.sample_grid`.
     **options
@@ -37,25 +40,32 @@ class GridFlowExtractor:
 
     Examples
     --------
-    >>> ext = GridFlowExtractor("dis", grid=(4, 5))  # doctest: +SKIP
-    >>> for frame in frames:  # doctest: +SKIP
-    ...     flow_grid, _ = ext.step(frame)
+    A textured view that slides 2 px to the left between two frames:
+
+    >>> y, x = np.mgrid[0:96, 0:130]
+    >>> scene = (127 + 60 * np.sin(x / 3) * np.cos(y / 4)).astype(np.uint8)
+    >>> ext = GridFlowExtractor("farneback", grid=(2, 3))
+    >>> ext.grid
+    Grid(rows=2, cols=3)
+    >>> first, _ = ext.step(scene[:, :128])  # the first frame has no flow yet
+    >>> flow, _ = ext.step(scene[:, 2:130])
+    >>> bool(np.isnan(first).all()), flow.shape
+    (True, (2, 3, 2))
+    >>> (np.median(flow, axis=(0, 1)).round(1) + 0).tolist()  # (u, v) in pixels
+    [-2.0, 0.0]
     """
 
     def __init__(
         self,
         method: str | FlowEstimator = "dis",
-        grid: tuple[int, int] = DEFAULT_GRID,
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         *,
         reducer: str = "median",
         min_valid: float = 0.25,
         **options: Any,
     ) -> None:
-        rows, cols = (int(x) for x in grid)
-        if rows < 1 or cols < 1:
-            raise ValueError(f"grid must be (rows, cols) of positive integers, got {grid}")
+        self.grid = Grid.of(grid)
         self.estimator = make_estimator(method, **options) if isinstance(method, str) else method
-        self.grid = (rows, cols)
         self.reducer = reducer
         self.min_valid = min_valid
         self.reset()
@@ -75,7 +85,7 @@ class GridFlowExtractor:
         self.n_frames_ = 0
 
     def _grid(self, dense: np.ndarray) -> np.ndarray:
-        return sample_grid(dense, *self.grid, reducer=self.reducer, min_valid=self.min_valid)
+        return sample_grid(dense, self.grid, reducer=self.reducer, min_valid=self.min_valid)
 
     def step(
         self,
@@ -102,7 +112,7 @@ class GridFlowExtractor:
         """
         gray = to_gray(image)
         if self._prev is not None and gray.shape != self._prev.shape:
-            raise ValueError(f"frame size changed from {self._prev.shape} to {gray.shape}")
+            raise DataError(f"frame size changed from {self._prev.shape} to {gray.shape}")
         truth = depth is not None and pose is not None and K is not None
         nan_grid = np.full((*self.grid, 2), np.nan, dtype=np.float32)
         flow_grid, gt_grid = nan_grid, (nan_grid.copy() if truth else None)

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from flowahead.errors import DataError, InputNotFoundError
+from flowahead.files import atomic_path
+
 FLO_MAGIC = np.float32(202021.25)
 UNKNOWN_THRESHOLD = 1e9  # Middlebury: |u| or |v| above this marks unknown flow
 _UNKNOWN_VALUE = np.float32(1e10)
@@ -29,26 +32,26 @@ def read_flo(path: str | os.PathLike[str]) -> np.ndarray:
 
     Raises
     ------
-    FileNotFoundError
-        If the file does not exist.
-    ValueError
+    InputNotFoundError
+        If the file does not exist (a FileNotFoundError too).
+    DataError
         If the magic number is wrong, the size is not positive or the file is truncated.
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"flow file not found: {path}")
+        raise InputNotFoundError(f"flow file not found: {path}")
     raw = path.read_bytes()
     if len(raw) < _HEADER_BYTES:
-        raise ValueError(f"{path}: not a .flo file (only {len(raw)} bytes)")
+        raise DataError(f"{path}: not a .flo file (only {len(raw)} bytes)")
     magic = np.frombuffer(raw, "<f4", count=1)[0]
     if magic != FLO_MAGIC:
-        raise ValueError(f"{path}: not a .flo file (magic {magic!r}, expected 202021.25)")
+        raise DataError(f"{path}: not a .flo file (magic {magic!r}, expected 202021.25)")
     width, height = (int(x) for x in np.frombuffer(raw, "<i4", count=2, offset=4))
     if width <= 0 or height <= 0:
-        raise ValueError(f"{path}: invalid .flo size {width}x{height}")
+        raise DataError(f"{path}: invalid .flo size {width}x{height}")
     expected = _HEADER_BYTES + 8 * width * height
     if len(raw) != expected:
-        raise ValueError(
+        raise DataError(
             f"{path}: .flo file of {width}x{height} should have {expected} bytes, has {len(raw)}"
         )
     flow = np.frombuffer(raw, "<f4", offset=_HEADER_BYTES).reshape(height, width, 2).copy()
@@ -64,18 +67,13 @@ def write_flo(path: str | os.PathLike[str], flow: np.ndarray) -> Path:
     """
     flow = np.asarray(flow)
     if flow.ndim != 3 or flow.shape[2] != 2 or flow.shape[0] == 0 or flow.shape[1] == 0:
-        raise ValueError(f"write_flo: flow must have shape (H, W, 2), got {flow.shape}")
+        raise DataError(f"write_flo: flow must have shape (H, W, 2), got {flow.shape}")
     data = flow.astype("<f4", copy=True)
     data[~np.isfinite(data).all(axis=-1)] = _UNKNOWN_VALUE
     height, width = data.shape[:2]
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(np.array([FLO_MAGIC], "<f4").tobytes())
-            fh.write(np.array([width, height], "<i4").tobytes())
-            fh.write(data.tobytes())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(np.array([FLO_MAGIC], "<f4").tobytes())
+        fh.write(np.array([width, height], "<i4").tobytes())
+        fh.write(data.tobytes())
     return path

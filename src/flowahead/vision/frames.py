@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from flowahead.errors import DataError, InputNotFoundError
+
 
 def to_gray(image: np.ndarray) -> np.ndarray:
     """A grey (H, W) version of an RGB, RGBA or grey frame, keeping its dtype family.
@@ -33,13 +35,13 @@ def to_gray(image: np.ndarray) -> np.ndarray:
             rgb = rgb.astype(np.float32)
         gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
     else:
-        raise ValueError(f"a frame must be (H, W) grey or (H, W, 3|4) colour, got {image.shape}")
+        raise DataError(f"a frame must be (H, W) grey or (H, W, 3|4) colour, got {image.shape}")
     if gray.shape[0] < 2 or gray.shape[1] < 2:
-        raise ValueError(f"a frame must be at least 2x2 pixels, got {gray.shape}")
+        raise DataError(f"a frame must be at least 2x2 pixels, got {gray.shape}")
     if gray.dtype == np.uint8:
         return gray
     if gray.dtype.kind not in "fiub":
-        raise ValueError(f"unsupported frame dtype {gray.dtype}")
+        raise DataError(f"unsupported frame dtype {gray.dtype}")
     return gray.astype(np.float32)
 
 
@@ -67,9 +69,9 @@ def as_unit_float(image: np.ndarray) -> np.ndarray:
 
 
 def check_pair(prev: np.ndarray, curr: np.ndarray) -> None:
-    """Raise ValueError unless two frames have the same height and width."""
+    """Raise DataError unless two frames have the same height and width."""
     if np.shape(prev)[:2] != np.shape(curr)[:2]:
-        raise ValueError(
+        raise DataError(
             f"frames differ in size: {np.shape(prev)[:2]} and {np.shape(curr)[:2]} (H, W)"
         )
 
@@ -78,8 +80,8 @@ def read_frame(path: str | os.PathLike[str]) -> np.ndarray:
     """Read an image file (PNG, JPEG, ...; grey or colour, 8 or 16 bit) as a grey uint8 frame."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
+        raise InputNotFoundError(f"image not found: {path}")
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
-        raise ValueError(f"{path}: not a readable image")
+        raise DataError(f"{path}: not a readable image")
     return image

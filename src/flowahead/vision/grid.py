@@ -1,21 +1,16 @@
-"""Sampling a dense flow field onto the learner's coarse grid (default 5 columns x 4 rows)."""
+"""Sampling a dense flow field onto the learner's coarse grid (default 5 columns x 4 rows).
+
+The grid itself is :class:`flowahead.grid.Grid`; this module only samples onto it.
+"""
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.grid import DEFAULT_GRID, Grid
+
 REDUCERS = ("median", "mean", "point")
-DEFAULT_GRID = (4, 5)  # (rows, cols)
-
-
-def parse_grid(text: str) -> tuple[int, int]:
-    """Parse a ``COLSxROWS`` string (``"5x4"`` = 5 columns, 4 rows) into (rows, cols)."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if match is None or int(match[1]) < 1 or int(match[2]) < 1:
-        raise ValueError(f"grid must be COLSxROWS with positive integers, e.g. 5x4; got {text!r}")
-    return int(match[2]), int(match[1])
 
 
 def cell_bounds(size: int, n: int) -> np.ndarray:
@@ -23,23 +18,21 @@ def cell_bounds(size: int, n: int) -> np.ndarray:
     return np.round(np.linspace(0, size, n + 1)).astype(int)
 
 
-def cell_centres(size: int, n: int) -> np.ndarray:
-    """Pixel coordinates of the centres of ``n`` equal cells (pixel centres are integers)."""
-    return (np.arange(n) + 0.5) * size / n - 0.5
-
-
-def _check(flow: np.ndarray, rows: int, cols: int, reducer: str, min_valid: float) -> None:
+def _check(flow: np.ndarray, grid: Grid, reducer: str, min_valid: float) -> None:
     if flow.ndim != 3 or flow.shape[2] != 2:
-        raise ValueError(f"sample_grid: flow must have shape (H, W, 2), got {flow.shape}")
-    if rows < 1 or cols < 1 or rows > flow.shape[0] or cols > flow.shape[1]:
-        raise ValueError(
+        raise DataError(f"sample_grid: flow must have shape (H, W, 2), got {flow.shape}")
+    rows, cols = grid
+    if rows > flow.shape[0] or cols > flow.shape[1]:
+        raise DataError(
             f"sample_grid: grid {rows} rows x {cols} cols does not fit a "
             f"{flow.shape[1]}x{flow.shape[0]} flow field"
         )
     if reducer not in REDUCERS:
-        raise ValueError(f"unknown reducer {reducer!r}; choose one of {', '.join(REDUCERS)}")
+        raise InvalidParameterError(
+            f"unknown reducer {reducer!r}; choose one of {', '.join(REDUCERS)}"
+        )
     if not 0.0 <= min_valid <= 1.0:
-        raise ValueError(f"min_valid must lie in [0, 1], got {min_valid}")
+        raise InvalidParameterError(f"min_valid must lie in [0, 1], got {min_valid}")
 
 
 def _bilinear(flow: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -56,8 +49,8 @@ def _bilinear(flow: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def sample_grid(
     flow: np.ndarray,
-    rows: int = DEFAULT_GRID[0],
-    cols: int = DEFAULT_GRID[1],
+    grid: Grid | tuple[int, int] | int = DEFAULT_GRID,
+    cols: int | None = None,
     *,
     reducer: str = "median",
     min_valid: float = 0.25,
@@ -72,8 +65,9 @@ def sample_grid(
     ----------
     flow : ndarray
         (H, W, 2) flow in pixels; NaN marks unknown pixels.
-    rows, cols : int
-        Grid size (default 4 rows x 5 columns, the paper's grid).
+    grid : Grid or (rows, cols)
+        Grid size (default :data:`~flowahead.grid.DEFAULT_GRID`, 4 rows x 5 columns, the
+        paper's grid). ``sample_grid(flow, rows, cols)`` is accepted too.
     reducer : {"median", "mean", "point"}
         How a cell's pixels become one vector.
     min_valid : float
@@ -84,11 +78,14 @@ def sample_grid(
     ndarray
         (rows, cols, 2) float32.
     """
+    grid = Grid.of(grid if cols is None else (grid, cols))
+    rows, cols = grid
     flow = np.asarray(flow, dtype=np.float32)
-    _check(flow, rows, cols, reducer, min_valid)
+    _check(flow, grid, reducer, min_valid)
     h, w = flow.shape[:2]
     if reducer == "point":
-        yy, xx = np.meshgrid(cell_centres(h, rows), cell_centres(w, cols), indexing="ij")
+        xs, ys = grid.cell_centres(w, h)
+        yy, xx = np.meshgrid(ys, xs, indexing="ij")
         return _bilinear(flow, yy, xx).astype(np.float32)
     ys, xs = cell_bounds(h, rows), cell_bounds(w, cols)
     # Component planes (2, H, W); a pixel is valid only with both components known.

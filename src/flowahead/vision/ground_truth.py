@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from flowahead.errors import DataError
+
 
 def _check_pose(name: str, pose: np.ndarray) -> np.ndarray:
     pose = np.asarray(pose, dtype=np.float64)
     if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-        raise ValueError(f"{name} must be a finite 4x4 camera-to-world matrix, got {pose.shape}")
+        raise DataError(f"{name} must be a finite 4x4 camera-to-world matrix, got {pose.shape}")
     return pose
 
 
@@ -62,10 +64,10 @@ def ground_truth_flow(
     """
     depth0 = np.asarray(depth0)
     if depth0.ndim != 2:
-        raise ValueError(f"depth0 must have shape (H, W), got {depth0.shape}")
+        raise DataError(f"depth0 must have shape (H, W), got {depth0.shape}")
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
-        raise ValueError(f"K must be a 3x3 intrinsics matrix, got {K.shape}")
+        raise DataError(f"K must be a 3x3 intrinsics matrix, got {K.shape}")
     pose0, pose1 = _check_pose("pose0", pose0), _check_pose("pose1", pose1)
     h, w = depth0.shape
     points0 = backproject(depth0, K)
@@ -90,7 +92,7 @@ def ground_truth_flow(
     if depth1 is not None:
         depth1 = np.asarray(depth1, dtype=np.float64)
         if depth1.shape != depth0.shape:
-            raise ValueError(f"depth1 has shape {depth1.shape}, depth0 has {depth0.shape}")
+            raise DataError(f"depth1 has shape {depth1.shape}, depth0 has {depth0.shape}")
         col = np.clip(np.rint(np.where(valid, x1, 0)), 0, w - 1).astype(int)
         row = np.clip(np.rint(np.where(valid, y1, 0)), 0, h - 1).astype(int)
         seen = depth1[row, col]

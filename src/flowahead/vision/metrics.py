@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flowahead.errors import DataError
 from flowahead.vision.flo import UNKNOWN_THRESHOLD
 
 
@@ -16,7 +17,7 @@ def _pairs(flow: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     flow = np.asarray(flow, dtype=np.float64)
     gt = np.asarray(gt, dtype=np.float64)
     if flow.shape != gt.shape or flow.ndim < 1 or flow.shape[-1] != 2:
-        raise ValueError(
+        raise DataError(
             f"flow and ground truth must have equal shapes (..., 2), got {flow.shape} "
             f"and {gt.shape}"
         )
@@ -70,7 +71,7 @@ def density(flow: np.ndarray, gt: np.ndarray | None = None) -> float:
     if gt is not None:
         ref = (np.abs(np.asarray(gt)) <= UNKNOWN_THRESHOLD).all(-1)
         if ref.shape != known.shape:
-            raise ValueError(f"flow {flow.shape} and ground truth {np.shape(gt)} differ in shape")
+            raise DataError(f"flow {flow.shape} and ground truth {np.shape(gt)} differ in shape")
         return float(known[ref].mean()) if ref.any() else float("nan")
     return float(known.mean()) if known.size else float("nan")
 

@@ -7,6 +7,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.vision.frames import as_uint8, check_pair
 
 DIS_PRESETS = {
@@ -34,7 +35,7 @@ class DISFlow:
 
     def __init__(self, preset: str = "fast", **options: Any) -> None:
         if preset not in DIS_PRESETS:
-            raise ValueError(
+            raise InvalidParameterError(
                 f"unknown DIS preset {preset!r}; choose one of {', '.join(DIS_PRESETS)}"
             )
         self.preset = preset
@@ -43,7 +44,7 @@ class DISFlow:
         for key, value in options.items():
             setter = getattr(self._dis, f"set{_camel(key)}", None)
             if setter is None:
-                raise ValueError(f"unknown DIS option {key!r}")
+                raise InvalidParameterError(f"unknown DIS option {key!r}")
             setter(value)
 
     def __call__(self, prev: np.ndarray, curr: np.ndarray) -> np.ndarray:
@@ -53,7 +54,7 @@ class DISFlow:
             return self._dis.calc(as_uint8(prev), as_uint8(curr), None)
         except cv2.error:
             h, w = np.shape(prev)[:2]
-            raise ValueError(
+            raise DataError(
                 f"DIS ({self.preset}) cannot process {w}x{h} frames; frames this small need "
                 "another method (farneback or phase)"
             ) from None
@@ -80,9 +81,11 @@ class FarnebackFlow:
         gaussian: bool = False,
     ) -> None:
         if not 0.0 < pyr_scale < 1.0 or levels < 1 or winsize < 3 or iterations < 1:
-            raise ValueError("farneback: need 0 < pyr_scale < 1, levels >= 1, winsize >= 3")
+            raise InvalidParameterError(
+                "farneback: need 0 < pyr_scale < 1, levels >= 1, winsize >= 3"
+            )
         if poly_n not in (5, 7):
-            raise ValueError(f"farneback: poly_n must be 5 or 7, got {poly_n}")
+            raise InvalidParameterError(f"farneback: poly_n must be 5 or 7, got {poly_n}")
         self._params = dict(
             pyr_scale=pyr_scale,
             levels=levels,

@@ -21,6 +21,7 @@ import math
 import cv2
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
 from flowahead.vision.frames import as_unit_float, check_pair
 
 
@@ -35,7 +36,7 @@ def gabor_bank(
     the 2-D filter blind to the local mean brightness.
     """
     if taps < 3 or taps % 2 == 0:
-        raise ValueError(f"taps must be an odd number >= 3, got {taps}")
+        raise InvalidParameterError(f"taps must be an odd number >= 3, got {taps}")
     x = np.arange(taps, dtype=np.float64) - taps // 2
     gauss = np.exp(-(x**2) / (2 * sigma**2))
     gauss /= gauss.sum()
@@ -197,13 +198,15 @@ class PhaseFlow:
         iterations: int = 1,
     ) -> None:
         if levels < 1 or iterations < 1:
-            raise ValueError("phase: levels and iterations must be at least 1")
+            raise InvalidParameterError("phase: levels and iterations must be at least 1")
         if not 2 <= min_components <= n_orientations:
-            raise ValueError(
+            raise InvalidParameterError(
                 f"phase: min_components must lie in 2..{n_orientations}, got {min_components}"
             )
         if not 0.0 < frequency < math.pi:
-            raise ValueError(f"phase: frequency must lie in (0, pi) rad/px, got {frequency}")
+            raise InvalidParameterError(
+                f"phase: frequency must lie in (0, pi) rad/px, got {frequency}"
+            )
         self.levels = levels
         self.frequency = frequency
         self.taps = taps

@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from flowahead.errors import DataError
+
 
 def flow_to_rgb(flow: np.ndarray, max_magnitude: float | None = None) -> np.ndarray:
     """Colour-code a flow field: hue = direction, saturation = speed, black = unknown.
@@ -25,7 +27,7 @@ def flow_to_rgb(flow: np.ndarray, max_magnitude: float | None = None) -> np.ndar
     """
     flow = np.asarray(flow, dtype=np.float32)
     if flow.ndim != 3 or flow.shape[2] != 2:
-        raise ValueError(f"flow_to_rgb: flow must have shape (H, W, 2), got {flow.shape}")
+        raise DataError(f"flow_to_rgb: flow must have shape (H, W, 2), got {flow.shape}")
     known = np.isfinite(flow).all(axis=-1)
     u = np.where(known, flow[..., 0], 0.0).astype(np.float32)
     v = np.where(known, flow[..., 1], 0.0).astype(np.float32)
