@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flowahead.errors import DataError
 from flowahead.evaluation.prediction_metrics import (
     aae,
     aepe,
@@ -13,6 +14,7 @@ from flowahead.evaluation.prediction_metrics import (
     n_valid,
     relative_reduction,
 )
+from flowahead.vision import metrics as flow_metrics
 
 
 def test_aepe_closed_form_and_nan_cells_skipped():
@@ -42,5 +44,24 @@ def test_reduction_and_ratio():
 
 
 def test_shape_mismatch_is_refused():
-    with pytest.raises(ValueError, match="must match"):
+    with pytest.raises(DataError, match="equal shapes"):
         aepe(np.zeros((2, 2)), np.zeros((3, 2)))
+
+
+def test_one_implementation_two_rules_for_unknown_values():
+    # Cells: (3, 4) vs 0 -> 5; (0, 0) vs 0 -> 0; NaN -> left out; (1e10, 0) vs 0 -> 1e10,
+    # unless 1e10 is read as Middlebury's unknown marker (the flow-estimation rule).
+    pred = np.array([[3.0, 4.0], [0.0, 0.0], [np.nan, 1.0], [1e10, 0.0]])
+    true = np.zeros((4, 2))
+    assert aepe(pred, true) == pytest.approx((5.0 + 0.0 + 1e10) / 3)
+    assert n_valid(pred, true) == 3
+    assert flow_metrics.aepe(pred, true) == pytest.approx(2.5)
+    assert flow_metrics.n_known(pred, true) == 2
+    # AAE: 45 degrees for (1, 0) vs (0, 0); atan(1e10) - 0 -> 90 degrees for the big cell.
+    pred = np.array([[1.0, 0.0], [0.0, 0.0], [1e10, 0.0]])
+    true = np.zeros((3, 2))
+    assert aae(pred, true) == pytest.approx((45.0 + 0.0 + 90.0) / 3)
+    assert flow_metrics.aae(pred, true) == pytest.approx(45.0 / 2)
+    # inf is unknown under both rules
+    inf = np.array([[np.inf, 0.0], [3.0, 4.0]])
+    assert aepe(inf, np.zeros((2, 2))) == flow_metrics.aepe(inf, np.zeros((2, 2))) == 5.0

@@ -178,6 +178,20 @@ class Recording:
         In-memory frames, when loaded or built in memory.
     path : Path or None
         File the Recording was loaded from, for on-demand reads.
+
+    Examples
+    --------
+    Three frames of driving forward with a 3x2 flow grid, saved and read back:
+
+    >>> import tempfile
+    >>> camera = Intrinsics.from_fov(32, 24, fovy_deg=43.0)
+    >>> attrs = {"rate_hz": 15.0, "width": 32, "height": 24, "grid": [2, 3], **camera.as_attrs()}
+    >>> rec = Recording(time=np.arange(3) / 15, action=np.ones(3), command=[[0.3, 0]] * 3,
+    ...                 velocity=np.zeros((3, 2)), bump=np.zeros(3), flow=np.zeros((3, 2, 3, 2)),
+    ...                 attrs=attrs)
+    >>> back = Recording.load(rec.save(Path(tempfile.mkdtemp()) / "run.h5"))
+    >>> back.n_frames, back.grid, back.action.dtype.name, back.has("image")
+    (3, Grid(rows=2, cols=3), 'int8', False)
     """
 
     time: np.ndarray
@@ -368,9 +382,16 @@ class RecordingWriter:
 
     Examples
     --------
-    >>> with RecordingWriter("run.h5", attrs, streams=("image",)) as w:  # doctest: +SKIP
-    ...     w.append(time=0.0, action=1, command=(0.3, 0), velocity=(0, 0), bump=False,
-    ...              image=frame)
+    >>> import tempfile
+    >>> attrs = {"rate_hz": 15.0, "width": 32, "height": 24, "fx": 30.0, "fy": 30.0,
+    ...          "cx": 15.5, "cy": 11.5}
+    >>> path = Path(tempfile.mkdtemp()) / "run.h5"
+    >>> with RecordingWriter(path, attrs, streams=("image",)) as w:
+    ...     for n in range(2):
+    ...         w.append(time=n / 15, action=1, command=(0.3, 0), velocity=(0, 0), bump=False,
+    ...                  image=np.zeros((24, 32, 3), np.uint8))
+    >>> Recording.load(path).stored
+    ('time', 'action', 'command', 'velocity', 'bump', 'image')
     """
 
     def __init__(

@@ -71,6 +71,17 @@ class RobotEnv(gym.Env):
     in the OpenCV camera frame, "velocity" (2,) float32 encoder (v, w), "bump" bool. Info
     keys: "time", "command" (the last (v, w) commanded), "robot_pose" (x, y, yaw),
     "true_velocity" (v, w), "bump_front", "bump_rear". The reward is -1 on a bump, else 0.
+
+    Examples
+    --------
+    >>> env = RobotEnv(SimConfig(width=32, height=24))  # a tiny camera keeps it quick
+    >>> obs, info = env.reset(seed=0)
+    >>> sorted(obs), obs["image"].shape, obs["depth"].shape
+    (['bump', 'camera_pose', 'depth', 'image', 'velocity'], (24, 32, 3), (24, 32))
+    >>> obs, reward, terminated, truncated, info = env.step(1)  # "forward" for one frame
+    >>> info["command"].round(2).tolist(), round(info["time"], 3), reward
+    ([0.3, 0.0], 0.067, 0.0)
+    >>> env.close()
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
