@@ -30,6 +30,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain click-style help: rich's help rendering costs ~70 ms of start-up.
     rich_markup_mode=None,
 )
 
