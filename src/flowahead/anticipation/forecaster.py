@@ -21,12 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.anticipation.stream import (
-    DEFAULT_WARMUP,
-    StreamForecaster,
-    embed_file_bytes,
-    read_embedded,
-)
+from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
 from flowahead.mixture import IncrementalGMM
 
 _MIN_INITIAL_STD = 0.25
@@ -220,7 +215,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         self.model_.learn_one(np.concatenate([x, y]))
 
     def _model_state(self) -> dict[str, np.ndarray]:
-        return {"mixture": embed_file_bytes(self.model_.save)}
+        return self.model_.state_arrays()
 
     def _model_load_state(self, state: dict[str, np.ndarray]) -> None:
-        self.model_ = read_embedded(state["mixture"], IncrementalGMM.load)
+        self.model_ = IncrementalGMM.from_state_arrays(state)

@@ -10,13 +10,19 @@ NaN flow cells never reach a model: a pair with any non-finite number is not lea
 input with NaN cells is predicted from its finite dimensions only (the mixture's marginal).
 
 Subclasses implement the model in scaled units through the ``_model_*`` hooks.
+
+A saved forecaster is one .npz: its own arrays, the scaling under "scaler/" and the
+arrays of ``_model_state`` under "model/" (for the mixture forecasters, the mixture's
+``IncrementalGMM.state_arrays``: "model/mean", "model/cov_0", ...). Files of format 1
+held the mixture as the bytes of its own .npz ("model/mixture"); they are still read.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
-import tempfile
+import zipfile
 from collections import deque
 from pathlib import Path
 from typing import Any, ClassVar
@@ -32,10 +38,12 @@ from flowahead.anticipation.features import (
 )
 from flowahead.anticipation.forecast import Forecast, PredictiveMixture
 from flowahead.errors import FlowaheadError
-from flowahead.io.recording import atomic_path
+from flowahead.files import atomic_path
 
 DEFAULT_WARMUP = 150  # pairs (10 s at 15 Hz) before the scaling is fixed
-_FORMAT = 1
+_FORMAT = 2  # 2: the model's arrays directly under "model/"; 1: a mixture nested as bytes
+_READABLE_FORMATS = (1, 2)
+_NESTED_MIXTURE = "model/mixture"  # format 1: the bytes of an IncrementalGMM .npz
 
 
 class ModelFileError(FlowaheadError, ValueError):
@@ -336,8 +344,10 @@ class StreamForecaster:
                 data = {k: npz[k] for k in npz.files}
         except (OSError, ValueError) as exc:
             raise ModelFileError(f"{path}: not a flowahead model ({exc})") from None
-        if "kind" not in data or int(data.get("format", -1)) != _FORMAT:
+        if "kind" not in data or int(data.get("format", -1)) not in _READABLE_FORMATS:
             raise ModelFileError(f"{path}: not a flowahead model (or unknown format version)")
+        if _NESTED_MIXTURE in data:
+            data.update(_unnest(data.pop(_NESTED_MIXTURE), path))
         kind = str(data["kind"])
         klass = StreamForecaster.registry.get(kind)
         if klass is None or not issubclass(klass, cls):
@@ -349,23 +359,20 @@ class StreamForecaster:
         scaler = {k.split("/", 1)[1]: v for k, v in data.items() if k.startswith("scaler/")}
         self.scaler = FeatureScaler.from_dict(self.spec, scaler)
         if self.ready:
-            self._model_load_state(
-                {k.split("/", 1)[1]: v for k, v in data.items() if k.startswith("model/")}
-            )
+            state = {k.split("/", 1)[1]: v for k, v in data.items() if k.startswith("model/")}
+            try:
+                self._model_load_state(state)
+            except KeyError as exc:
+                raise ModelFileError(f"{path}: missing array 'model/{exc.args[0]}'") from None
+            except ValueError as exc:
+                raise ModelFileError(f"{path}: in the 'model/' arrays: {exc}") from None
         return self
 
 
-def embed_file_bytes(write: Any) -> np.ndarray:
-    """Bytes of a file written by ``write(path)`` (for nesting a model inside a .npz)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        target = Path(tmp) / "model.npz"
-        write(target)
-        return np.frombuffer(target.read_bytes(), dtype=np.uint8).copy()
-
-
-def read_embedded(blob: np.ndarray, read: Any) -> Any:
-    """Inverse of embed_file_bytes: ``read(path)`` on a temporary copy of the bytes."""
-    with tempfile.TemporaryDirectory() as tmp:
-        target = Path(tmp) / "model.npz"
-        target.write_bytes(np.asarray(blob, dtype=np.uint8).tobytes())
-        return read(target)
+def _unnest(blob: np.ndarray, path: Path) -> dict[str, np.ndarray]:
+    """The arrays of the .npz whose bytes a format-1 file held, as "model/" entries."""
+    try:
+        with np.load(io.BytesIO(np.asarray(blob, np.uint8).tobytes()), allow_pickle=False) as npz:
+            return {f"model/{k}": npz[k] for k in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelFileError(f"{path}: damaged array '{_NESTED_MIXTURE}' ({exc})") from None

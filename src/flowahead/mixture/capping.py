@@ -19,28 +19,29 @@ elsewhere, such as collision credit, mostly describe that one).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from flowahead.errors import DataError
 from flowahead.mixture.numerics import (
     log_gaussian,
     precision_from_covariance,
     regularised_precision,
 )
 from flowahead.mixture.screening import exact_pass
-
-if TYPE_CHECKING:
-    from flowahead.mixture.igmm import IncrementalGMM
+from flowahead.mixture.store import ComponentStore
 
 
-def merge_smallest(model: IncrementalGMM) -> tuple[int, int]:
-    """Apply the cap rule after a creation; return (removed id, id of the merged component)."""
-    store = model._store
+def merge_smallest(store: ComponentStore, tick: int) -> tuple[int, int]:
+    """Apply the cap rule to ``store`` after a creation at learning step ``tick``.
+
+    Returns (removed id, id of the merged component); the merged one is stamped ``tick``.
+    """
     k = store.k
     sp = store.sp[:k]
     small = int(np.argmin(sp[: k - 1]))  # the newest row, k - 1, is never chosen
-    target = _best_absorber(model, small)
+    target = _best_absorber(store, small)
     heavier = sp[target] > sp[small] or (sp[target] == sp[small] and target < small)
     keeper, gone = (target, small) if heavier else (small, target)
     total = sp[small] + sp[target]
@@ -58,7 +59,7 @@ def merge_smallest(model: IncrementalGMM) -> tuple[int, int]:
     store.sync_diag(np.array([keeper]))
     store.mean[keeper] = mean
     store.sp[keeper] = total
-    store.stamp[keeper] = model._tick
+    store.stamp[keeper] = tick
     store.since_refresh[keeper] = 0
     removed, kept = int(store.ids[gone]), int(store.ids[keeper])
     keep = np.ones(k, dtype=bool)
@@ -67,45 +68,51 @@ def merge_smallest(model: IncrementalGMM) -> tuple[int, int]:
     return removed, kept
 
 
-def _best_absorber(model: IncrementalGMM, small: int) -> int:
+def _best_absorber(store: ComponentStore, small: int) -> int:
     """Row j != small maximising log pi_j + log N(mu_small; mu_j, C_j)."""
-    store = model._store
     k = store.k
     d2 = exact_pass(store, store.mean[small].copy()).d2
-    score = np.log(store.sp[:k]) + log_gaussian(d2, store.total_logdet(), model.dim)
+    score = np.log(store.sp[:k]) + log_gaussian(d2, store.total_logdet(), store.dim)
     score[small] = -np.inf
     return int(np.argmax(score))
 
 
 def load_components(
-    model: IncrementalGMM, sp: Any, means: np.ndarray, covariances: Any, ages: Any
-) -> None:
-    """Fill an empty model with the given components (validated; ids 0..K-1)."""
+    store: ComponentStore,
+    sp: Any,
+    means: np.ndarray,
+    covariances: Any,
+    ages: Any,
+    max_components: int | None,
+) -> int:
+    """Fill an empty ``store`` with the given components (validated; ids 0..K-1).
+
+    Returns K, the next free component id.
+    """
     k, dim = means.shape
     sp_arr = np.asarray(sp, dtype=np.float64)
     cov = np.asarray(covariances, dtype=np.float64)
     age = np.ones(k, np.int64) if ages is None else np.asarray(ages)
     if sp_arr.shape != (k,) or not np.all(np.isfinite(sp_arr)) or np.any(sp_arr <= 0):
-        raise ValueError(f"sp must hold {k} positive finite masses")
+        raise DataError(f"sp must hold {k} positive finite masses")
     if cov.shape != (k, dim, dim) or not np.all(np.isfinite(cov)):
-        raise ValueError(f"covariances must be finite with shape ({k}, {dim}, {dim})")
+        raise DataError(f"covariances must be finite with shape ({k}, {dim}, {dim})")
     if not np.allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-10, atol=0.0):
-        raise ValueError("covariances must be symmetric")
+        raise DataError("covariances must be symmetric")
     if age.shape != (k,) or age.dtype.kind not in "iu" or np.any(age < 1):
-        raise ValueError(f"ages must hold {k} integers >= 1")
+        raise DataError(f"ages must hold {k} integers >= 1")
     if not np.all(np.isfinite(means)):
-        raise ValueError("means contain NaN or infinite values")
-    if model.max_components is not None and k > model.max_components:
-        raise ValueError(f"{k} components exceed max_components={model.max_components}")
-    store = model._store
-    dt = model.dtype
+        raise DataError("means contain NaN or infinite values")
+    if max_components is not None and k > max_components:
+        raise DataError(f"{k} components exceed max_components={max_components}")
+    dt = store.dtype
     block_cov = [
         np.ascontiguousarray(cov[:, b[:, None], b[None, :]], dtype=dt) for b in store.blocks
     ]
     try:
         factors = [precision_from_covariance(c) for c in block_cov]
     except np.linalg.LinAlgError:
-        raise ValueError("covariances must be positive definite") from None
+        raise DataError("covariances must be positive definite") from None
     store.reserve(k)
     for j in range(k):
         store.append(
@@ -119,4 +126,4 @@ def load_components(
             prec=[f[0][j] for f in factors],
             logdet=[f[1][j] for f in factors],
         )
-    model._next_id = k
+    return k

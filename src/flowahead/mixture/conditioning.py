@@ -14,10 +14,11 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from flowahead.errors import DataError
 from flowahead.mixture.kernels import coordinate_bounds
 from flowahead.mixture.numerics import (
     log_gaussian,
@@ -27,16 +28,13 @@ from flowahead.mixture.numerics import (
     symmetrise,
 )
 from flowahead.mixture.screening import keep_mask, worth_screening
+from flowahead.mixture.store import ComponentStore
 from flowahead.mixture.validation import (
     as_samples,
     check_index_list,
     check_indices,
     check_probability,
 )
-
-if TYPE_CHECKING:
-    from flowahead.mixture.igmm import IncrementalGMM
-    from flowahead.mixture.store import ComponentStore
 
 Arrays = dict[str, np.ndarray | None]
 
@@ -45,11 +43,11 @@ _ROW_CHUNK_ELEMENTS = 2_000_000  # bounds the (n, K, d) temporaries of queries
 _FACTOR_CHUNK_ELEMENTS = 4_000_000  # bounds the (m, D, D) temporaries when refactoring
 
 
-def chosen_components(model: IncrementalGMM, mass_threshold: float | None) -> np.ndarray:
+def chosen_components(store: ComponentStore, mass_threshold: float | None) -> np.ndarray:
     """Rows of the largest components holding ``mass_threshold`` of the prior mass."""
     if mass_threshold is not None:
         mass_threshold = check_probability("mass_threshold", mass_threshold, allow_one=True)
-    return select_by_mass(model._store.sp[: model._store.k], mass_threshold)
+    return select_by_mass(store.sp[: store.k], mass_threshold)
 
 
 @dataclass
@@ -74,11 +72,11 @@ class _RowCache:
     """
 
     def __init__(self, store: ComponentStore):
-        self._store = store
+        self.store = store
         self._entries: OrderedDict[Any, _Entry] = OrderedDict()
 
     def get(self, key: Any, compute: Callable[[np.ndarray], Arrays]) -> Arrays:
-        store = self._store
+        store = self.store
         ids, stamps = store.ids[: store.k], store.stamp[: store.k]
         entry = self._entries.get(key)
         if entry is None:
@@ -140,12 +138,16 @@ def _in_chunks(store: ComponentStore, rows: np.ndarray, fn: Callable[[np.ndarray
 
 
 class ConditionerCache:
-    """Conditioning factors of one model for its recently used input / output splits."""
+    """Conditioning factors of one component store for its recently used input / output splits.
 
-    def __init__(self, model: IncrementalGMM):
-        self._model = model
-        self._marginals = _RowCache(model._store)
-        self._conditionals = _RowCache(model._store)
+    ``screen``: whether single-row queries skip negligible components (see ``_screen``).
+    """
+
+    def __init__(self, store: ComponentStore, *, screen: bool):
+        self.store = store
+        self._screen_queries = screen
+        self._marginals = _RowCache(store)
+        self._conditionals = _RowCache(store)
         self._checked: dict[Any, Any] = {}  # validated index lists, by content
 
     def _indices(self, *lists: Any) -> Any:
@@ -155,7 +157,7 @@ class ConditionerCache:
         key = tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
         found = self._checked.get(key)
         if found is None:
-            dim = self._model.dim
+            dim = self.store.dim
             if len(arrays) == 2:
                 found = check_indices(arrays[0], arrays[1], dim)
             else:
@@ -169,7 +171,7 @@ class ConditionerCache:
 
     def _whole_block(self, idx: np.ndarray) -> int | None:
         """The block whose indices are exactly ``idx`` (same order), if any."""
-        store = self._model._store
+        store = self.store
         if len(store.blocks) == 1:
             return None
         for b, block in enumerate(store.blocks):
@@ -179,7 +181,7 @@ class ConditionerCache:
 
     def marginal(self, in_idx: np.ndarray) -> Arrays:
         """(C^II)^-1 and log|C^II| of every component, up to date."""
-        store = self._model._store
+        store = self.store
         block = self._whole_block(in_idx)
         if block is not None:  # block mode, inputs = one block: the tracked precision itself
             return {
@@ -203,7 +205,7 @@ class ConditionerCache:
         In block mode with inputs and outputs two whole blocks, B = 0 (``gain`` None) and S
         is the output block itself.
         """
-        store = self._model._store
+        store = self.store
         b_in, b_out = self._whole_block(in_idx), self._whole_block(out_idx)
         if b_in is not None and b_out is not None:
             k = store.k
@@ -244,7 +246,7 @@ class ConditionerCache:
         Component-major layout: ``err @ P`` is one matrix product per component (BLAS-3 over
         the rows of a batch) instead of one matrix-vector product per row and component.
         """
-        store = self._model._store
+        store = self.store
         pick = slice(None) if chosen.size == store.k else chosen
         prec_in, logdet_in = marginal["prec_in"][pick], marginal["logdet_in"][pick]
         mu_in = store.mean[: store.k][pick][:, in_idx]
@@ -263,10 +265,13 @@ class ConditionerCache:
         Skipped ones have h_j below e^-40 / K of the best (screening.py), so predictions
         and responsibilities are unchanged beyond rounding (theirs are reported as 0).
         """
-        model = self._model
-        store = model._store
+        store = self.store
         dx = in_idx.size
-        if X.shape[0] != 1 or not model.screen or not worth_screening(chosen.size, dx * (dx + dy)):
+        if (
+            X.shape[0] != 1
+            or not self._screen_queries
+            or not worth_screening(chosen.size, dx * (dx + dy))
+        ):
             return chosen
         mean_in = store.mean[chosen][:, in_idx]
         log_sp, logdet = np.log(store.sp[chosen]), marginal["logdet_in"][chosen]
@@ -280,7 +285,7 @@ class ConditionerCache:
 
     def _conditional_means(self, err, chosen, cond: Arrays, out_idx: np.ndarray) -> np.ndarray:
         """mu^O + B (x - mu^I) for each chosen component and row, (m, n, dy)."""
-        store = self._model._store
+        store = self.store
         pick = slice(None) if chosen.size == store.k else chosen
         mu_out = store.mean[: store.k][pick][:, out_idx]
         if cond["gain"] is None:
@@ -288,10 +293,9 @@ class ConditionerCache:
         return mu_out[:, None, :] + np.matmul(err, np.swapaxes(cond["gain"][pick], 1, 2))
 
     def _setup(self, X: Any, input_idx: Any, output_idx: Any, mass_threshold):
-        model = self._model
         in_idx, out_idx = self._indices(input_idx, output_idx)
-        rows = as_samples(X, in_idx.size, model.dtype, name="X")
-        chosen = chosen_components(model, mass_threshold)
+        rows = as_samples(X, in_idx.size, self.store.dtype, name="X")
+        chosen = chosen_components(self.store, mass_threshold)
         marginal = self.marginal(in_idx)
         cond = self.conditional(in_idx, out_idx, marginal)
         return rows, in_idx, out_idx, chosen, marginal, cond
@@ -300,7 +304,7 @@ class ConditionerCache:
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
-        out = np.empty((rows.shape[0], out_idx.size), self._model.dtype)
+        out = np.empty((rows.shape[0], out_idx.size), self.store.dtype)
         chosen = self._screen(rows, in_idx, chosen, marginal, out_idx.size)
         for part, err, log_h in self._responsibilities(
             rows, in_idx, chosen, marginal, out_idx.size
@@ -309,7 +313,7 @@ class ConditionerCache:
                 best = np.argmax(log_h, axis=1)
                 n = np.arange(best.size)
                 comp = chosen[best]
-                out[part] = self._model._store.mean[comp][:, out_idx]
+                out[part] = self.store.mean[comp][:, out_idx]
                 if cond["gain"] is not None:
                     out[part] += np.einsum("nyd,nd->ny", cond["gain"][comp], err[best, n])
             else:
@@ -318,12 +322,11 @@ class ConditionerCache:
         return out[0] if np.ndim(X) == 1 else out
 
     def predict_proba(self, X, input_idx, mass_threshold) -> np.ndarray:
-        model = self._model
         in_idx = self._indices(input_idx)
-        rows = as_samples(X, in_idx.size, model.dtype, name="X")
-        chosen = chosen_components(model, mass_threshold)
+        rows = as_samples(X, in_idx.size, self.store.dtype, name="X")
+        chosen = chosen_components(self.store, mass_threshold)
         marginal = self.marginal(in_idx)
-        probs = np.zeros((rows.shape[0], model._store.k))
+        probs = np.zeros((rows.shape[0], self.store.k))
         chosen = self._screen(rows, in_idx, chosen, marginal, 0)
         for part, _, log_h in self._responsibilities(rows, in_idx, chosen, marginal, 0):
             probs[part, chosen] = normalise_log(log_h)[0]
@@ -331,7 +334,7 @@ class ConditionerCache:
 
     def predictive(self, x, input_idx, output_idx, mass_threshold):
         if np.ndim(x) != 1:
-            raise ValueError("predictive takes one input vector x of shape (len(input_idx),)")
+            raise DataError("predictive takes one input vector x of shape (len(input_idx),)")
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             x, input_idx, output_idx, mass_threshold
         )
@@ -343,9 +346,9 @@ class ConditionerCache:
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
-        targets = as_samples(Y, out_idx.size, self._model.dtype, name="Y")
+        targets = as_samples(Y, out_idx.size, self.store.dtype, name="Y")
         if targets.shape[0] != rows.shape[0]:
-            raise ValueError(
+            raise DataError(
                 f"X and Y must have the same number of rows ({rows.shape[0]} != {targets.shape[0]})"
             )
         prec_out, logdet_out = cond["prec_out"][chosen], cond["logdet_out"][chosen]

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.mixture import capping, conditioning, kernels, persistence
 from flowahead.mixture.numerics import (
     chi2_threshold,
@@ -114,6 +115,18 @@ class IncrementalGMM:
         1; posteriors of pruned components are dropped).
     n_samples_seen_ : int
         Samples learnt so far.
+
+    Examples
+    --------
+    Two clusters of points (x, y), learnt one at a time, then y predicted from x:
+
+    >>> rng = np.random.default_rng(0)
+    >>> Z = np.vstack([rng.normal([0, 0], 0.1, (50, 2)), rng.normal([5, 10], 0.1, (50, 2))])
+    >>> model = IncrementalGMM(2, initial_std=0.5).partial_fit(rng.permutation(Z))
+    >>> model.n_components, model.weights_.round(2).tolist()
+    (2, [0.5, 0.5])
+    >>> model.predict([5.0], input_idx=[0], output_idx=[1]).round(2)
+    array([10.])
     """
 
     def __init__(
@@ -144,7 +157,7 @@ class IncrementalGMM:
         self.blocks = parse_blocks(self.covariance, blocks, self.dim)
         self.skip_posterior = check_probability("skip_posterior", skip_posterior, allow_one=True)
         if (v_min is None) != (sp_min is None):
-            raise ValueError("pruning needs both v_min and sp_min (or neither)")
+            raise InvalidParameterError("pruning needs both v_min and sp_min (or neither)")
         self.v_min = None if v_min is None else check_positive("v_min", v_min, allow_zero=True)
         self.sp_min = None if sp_min is None else check_positive("sp_min", sp_min)
         self.max_components = (
@@ -159,7 +172,7 @@ class IncrementalGMM:
             else check_positive("refresh_every", refresh_every, integer=True)
         )
         if not isinstance(screen, bool | np.bool_):
-            raise ValueError(f"screen must be True or False, got {screen!r}")
+            raise InvalidParameterError(f"screen must be True or False, got {screen!r}")
         self.screen = bool(screen)
         self._store = ComponentStore(self.dim, self.blocks, self.dtype)
         self._threshold = self._novelty_threshold()
@@ -168,7 +181,7 @@ class IncrementalGMM:
         self._screen_waste = 0.0  # running share of screenings that fell back to all
         self.n_samples_seen_ = 0
         self.last_posterior_: np.ndarray | None = None
-        self._conditioners = conditioning.ConditionerCache(self)
+        self._conditioners = conditioning.ConditionerCache(self._store, screen=self.screen)
 
     def _novelty_threshold(self) -> float:
         if self.novelty == "chi2":
@@ -330,7 +343,7 @@ class IncrementalGMM:
         new_id = self._next_id
         self._next_id += 1
         if self.max_components is not None and self._store.k > self.max_components:
-            removed_id, kept_id = capping.merge_smallest(self)
+            removed_id, kept_id = capping.merge_smallest(self._store, self._tick)
             if removed_id == new_id:
                 new_id = kept_id
         return int(np.searchsorted(self._store.ids[: self._store.k], new_id))
@@ -437,7 +450,7 @@ class IncrementalGMM:
         if input_idx is None:
             rows = as_samples(X, self.dim, self.dtype, name="X")
             terms = self._joint_log_terms(rows)
-            chosen = conditioning.chosen_components(self, mass_threshold)
+            chosen = conditioning.chosen_components(self._store, mass_threshold)
             probs = np.zeros_like(terms)
             probs[:, chosen] = normalise_log(terms[:, chosen])[0]
             return probs
@@ -499,9 +512,47 @@ class IncrementalGMM:
 
     # ------------------------------------------------------------------ persistence
 
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The whole state as named arrays (copies): what :meth:`save` writes to its .npz.
+
+        :meth:`from_state_arrays` rebuilds the model exactly, so that it goes on learning
+        bit for bit like this one.
+        """
+        counters = persistence.Counters(
+            self._next_id,
+            self._tick,
+            self.n_samples_seen_,
+            last_posterior=self.last_posterior_,
+            screen_waste=self._screen_waste,
+        )
+        return persistence.state_arrays(self._store, self.options(), counters)
+
+    @classmethod
+    def from_state_arrays(
+        cls, arrays: dict[str, np.ndarray], *, source: Any = None
+    ) -> IncrementalGMM:
+        """Rebuild a model from :meth:`state_arrays` (``source``: a file to name in errors).
+
+        Raises
+        ------
+        DataError
+            (a ValueError) If an array is missing or damaged, or of an unknown format version.
+        """
+        options = persistence.read_options(arrays, source)
+        try:
+            model = cls(**options)
+        except (ValueError, TypeError) as exc:
+            raise persistence.invalid_options(source, exc) from None
+        counters = persistence.restore_components(model._store, arrays, source)
+        model._next_id, model._tick = counters.next_id, counters.tick
+        model.n_samples_seen_ = counters.n_samples_seen
+        model.last_posterior_ = counters.last_posterior
+        model._screen_waste = counters.screen_waste
+        return model
+
     def save(self, path: Any) -> None:
-        """Write the model to ``path`` (a versioned .npz); the round trip is exact."""
-        persistence.save(self, path)
+        """Write the model to ``path`` (a versioned .npz, atomically); the round trip is exact."""
+        persistence.save(path, self.state_arrays())
 
     @classmethod
     def load(cls, path: Any) -> IncrementalGMM:
@@ -509,10 +560,13 @@ class IncrementalGMM:
 
         Raises
         ------
-        ValueError
-            If the file is corrupt, of another kind or of an unknown format version.
+        FileNotFoundError
+            If there is no such file.
+        DataError
+            (a ValueError) If the file is corrupt, of another kind or of an unknown format
+            version; the message names the file and the array.
         """
-        return persistence.load(cls, path)
+        return cls.from_state_arrays(persistence.load(path), source=path)
 
     @classmethod
     def from_components(
@@ -540,9 +594,11 @@ class IncrementalGMM:
         """
         means_arr = np.asarray(means, dtype=np.float64)
         if means_arr.ndim != 2:
-            raise ValueError("means must have shape (K, D)")
+            raise DataError("means must have shape (K, D)")
         model = cls(means_arr.shape[1], **options)
-        capping.load_components(model, sp, means_arr, covariances, ages)
+        model._next_id = capping.load_components(
+            model._store, sp, means_arr, covariances, ages, model.max_components
+        )
         return model
 
     def __repr__(self) -> str:

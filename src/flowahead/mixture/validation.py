@@ -1,4 +1,9 @@
-"""Checks of options and inputs: every problem becomes one ValueError that names it."""
+"""Checks of options and inputs: every problem becomes one ValueError that names it.
+
+Impossible options raise :class:`~flowahead.errors.InvalidParameterError`, unusable data
+(NaN or infinite values, a wrong number of values) :class:`~flowahead.errors.DataError`;
+both are ValueErrors.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from flowahead.errors import DataError, InvalidParameterError
 
 NOVELTY_RULES = ("chi2", "likelihood")
 COVARIANCE_MODES = ("full", "block")
@@ -15,16 +22,16 @@ BlockSelector = slice | np.ndarray
 
 
 def check_dim(dim: Any) -> int:
-    """Return ``dim`` as a positive int, or raise ValueError."""
+    """Return ``dim`` as a positive int, or raise InvalidParameterError."""
     if isinstance(dim, bool) or not isinstance(dim, int | np.integer) or dim < 1:
-        raise ValueError(f"dim must be a positive integer, got {dim!r}")
+        raise InvalidParameterError(f"dim must be a positive integer, got {dim!r}")
     return int(dim)
 
 
 def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
-    """Return ``value`` if it is one of ``choices``, else raise ValueError naming the option."""
+    """Return ``value`` if it is one of ``choices``, else raise InvalidParameterError naming it."""
     if value not in choices:
-        raise ValueError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
+        raise InvalidParameterError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
     return str(value)
 
 
@@ -33,9 +40,9 @@ def check_dtype(dtype: Any) -> np.dtype:
     try:
         resolved = np.dtype(dtype)
     except TypeError:
-        raise ValueError(f"dtype must be float64 or float32, got {dtype!r}") from None
+        raise InvalidParameterError(f"dtype must be float64 or float32, got {dtype!r}") from None
     if resolved not in SUPPORTED_DTYPES:
-        raise ValueError(f"dtype must be float64 or float32, got {resolved}")
+        raise InvalidParameterError(f"dtype must be float64 or float32, got {resolved}")
     return resolved
 
 
@@ -44,15 +51,15 @@ def check_initial_std(initial_std: Any, dim: int) -> np.ndarray:
     try:
         std = np.asarray(initial_std, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"initial_std must be a number or {dim} numbers") from None
+        raise InvalidParameterError(f"initial_std must be a number or {dim} numbers") from None
     if std.ndim == 0:
         std = np.full(dim, float(std))
     if std.shape != (dim,):
-        raise ValueError(
+        raise InvalidParameterError(
             f"initial_std must be a scalar or have length {dim}, got shape {std.shape}"
         )
     if not np.all(np.isfinite(std)) or np.any(std <= 0):
-        raise ValueError("initial_std must be positive and finite in every dimension")
+        raise InvalidParameterError("initial_std must be positive and finite in every dimension")
     return std
 
 
@@ -61,11 +68,11 @@ def check_probability(name: str, value: Any, *, allow_one: bool = False) -> floa
     try:
         p = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}") from None
     upper_ok = p <= 1 if allow_one else p < 1
     if not (np.isfinite(p) and p > 0 and upper_ok):
         interval = "(0, 1]" if allow_one else "(0, 1)"
-        raise ValueError(f"{name} must lie in {interval}, got {value!r}")
+        raise InvalidParameterError(f"{name} must lie in {interval}, got {value!r}")
     return p
 
 
@@ -74,9 +81,9 @@ def check_positive(name: str, value: Any, *, integer: bool = False, allow_zero: 
     kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
     if isinstance(value, bool) or not isinstance(value, kinds) or not np.isfinite(value):
         kind = "an integer" if integer else "a number"
-        raise ValueError(f"{name} must be {kind}, got {value!r}")
+        raise InvalidParameterError(f"{name} must be {kind}, got {value!r}")
     if value < 0 or (value == 0 and not allow_zero):
-        raise ValueError(
+        raise InvalidParameterError(
             f"{name} must be {'non-negative' if allow_zero else 'positive'}, got {value!r}"
         )
     return int(value) if integer else float(value)
@@ -90,24 +97,28 @@ def parse_blocks(covariance: str, blocks: Any, dim: int) -> list[np.ndarray]:
     """
     if covariance == "full":
         if blocks is not None:
-            raise ValueError("blocks is only used with covariance='block'")
+            raise InvalidParameterError("blocks is only used with covariance='block'")
         return [np.arange(dim)]
     if blocks is None:
-        raise ValueError("covariance='block' needs blocks (a split point or index arrays)")
+        raise InvalidParameterError(
+            "covariance='block' needs blocks (a split point or index arrays)"
+        )
     if isinstance(blocks, int | np.integer) and not isinstance(blocks, bool):
         split = int(blocks)
         if not 0 < split < dim:
-            raise ValueError(f"block split point must lie in 1..{dim - 1}, got {split}")
+            raise InvalidParameterError(f"block split point must lie in 1..{dim - 1}, got {split}")
         return [np.arange(split), np.arange(split, dim)]
     try:
         parts = [np.asarray(b) for b in blocks]
     except TypeError:
-        raise ValueError(f"blocks must be a split point or index arrays, got {blocks!r}") from None
+        raise InvalidParameterError(
+            f"blocks must be a split point or index arrays, got {blocks!r}"
+        ) from None
     if not parts or any(p.ndim != 1 or p.size == 0 or p.dtype.kind not in "iu" for p in parts):
-        raise ValueError("blocks must be non-empty 1-d integer index arrays")
+        raise InvalidParameterError("blocks must be non-empty 1-d integer index arrays")
     joined = np.concatenate(parts)
     if joined.size != dim or not np.array_equal(np.sort(joined), np.arange(dim)):
-        raise ValueError(f"blocks must cover each of the {dim} dimensions exactly once")
+        raise InvalidParameterError(f"blocks must cover each of the {dim} dimensions exactly once")
     return [p.astype(np.intp) for p in parts]
 
 
@@ -124,7 +135,7 @@ def as_samples(z: Any, dim: int, dtype: np.dtype, *, name: str = "sample") -> np
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != dim:
-        raise ValueError(f"{name} must have {dim} values per row, got shape {np.shape(z)}")
+        raise DataError(f"{name} must have {dim} values per row, got shape {np.shape(z)}")
     _check_finite(arr, name)
     return arr
 
@@ -133,7 +144,7 @@ def as_sample(z: Any, dim: int, dtype: np.dtype) -> np.ndarray:
     """Return one sample as a finite ``(dim,)`` array."""
     arr = _as_real(z, "sample", dtype)
     if arr.shape != (dim,):
-        raise ValueError(f"sample must have length {dim}, got shape {arr.shape}")
+        raise DataError(f"sample must have length {dim}, got shape {arr.shape}")
     _check_finite(arr, "sample")
     return arr
 
@@ -144,7 +155,7 @@ def check_indices(input_idx: Any, output_idx: Any, dim: int) -> tuple[np.ndarray
     for name, idx in (("input_idx", input_idx), ("output_idx", output_idx)):
         pair.append(check_index_list(name, idx, dim))
     if np.intersect1d(pair[0], pair[1]).size:
-        raise ValueError("input_idx and output_idx must not share dimensions")
+        raise InvalidParameterError("input_idx and output_idx must not share dimensions")
     return pair[0], pair[1]
 
 
@@ -152,11 +163,11 @@ def check_index_list(name: str, idx: Any, dim: int) -> np.ndarray:
     """Validate one non-empty list of distinct dimension indices in ``range(dim)``."""
     arr = np.asarray(idx)
     if arr.ndim != 1 or arr.size == 0 or arr.dtype.kind not in "iu":
-        raise ValueError(f"{name} must be a non-empty 1-d list of integer indices")
+        raise InvalidParameterError(f"{name} must be a non-empty 1-d list of integer indices")
     if arr.min() < 0 or arr.max() >= dim:
-        raise ValueError(f"{name} has an index outside 0..{dim - 1}")
+        raise InvalidParameterError(f"{name} has an index outside 0..{dim - 1}")
     if np.unique(arr).size != arr.size:
-        raise ValueError(f"{name} repeats an index")
+        raise InvalidParameterError(f"{name} repeats an index")
     return arr.astype(np.intp)
 
 
@@ -164,12 +175,12 @@ def _as_real(z: Any, name: str, dtype: np.dtype) -> np.ndarray:
     try:
         raw = np.asarray(z)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric") from None
+        raise DataError(f"{name} must be numeric") from None
     if raw.dtype.kind not in "biuf":
-        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
+        raise DataError(f"{name} must be real numbers, got dtype {raw.dtype}")
     return raw.astype(dtype, copy=False)
 
 
 def _check_finite(arr: np.ndarray, name: str) -> None:
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
+        raise DataError(f"{name} contains NaN or infinite values")
