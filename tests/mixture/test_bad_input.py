@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.mixture import IncrementalGMM
 
 DIM = 4
@@ -149,3 +150,35 @@ def test_queries_on_an_empty_model_are_refused():
 def test_from_components_refuses_bad_components(sp, means, covs, named):
     with pytest.raises(ValueError, match=named):
         IncrementalGMM.from_components(sp, means, covs, initial_std=1.0)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{"novelty": "distance"}, {"v_min": 10}, {"screen": "yes"}, {"blocks": 2}, {"dtype": "int8"}],
+)
+def test_impossible_options_are_invalid_parameter_errors(options):
+    with pytest.raises(InvalidParameterError):
+        IncrementalGMM(DIM, initial_std=1.0, **options)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda m: m.learn_one([np.nan, 0, 0, 0]),
+        lambda m: m.learn_one(np.zeros(3)),
+        lambda m: m.partial_fit(np.zeros((2, 5))),
+        lambda m: m.predict([np.inf, 0], [0, 1], [2]),
+        lambda m: m.log_predictive(np.zeros((3, 2)), np.zeros((2, 1)), [0, 1], [2]),
+        lambda m: IncrementalGMM.from_components(
+            [1.0], np.full((1, 2), np.nan), np.eye(2)[None], initial_std=1.0
+        ),
+    ],
+)
+def test_unusable_data_is_a_data_error(call):
+    with pytest.raises(DataError):
+        call(_trained())
+
+
+def test_bad_query_indices_are_invalid_parameter_errors():
+    with pytest.raises(InvalidParameterError, match="repeats"):
+        _trained().predict_proba(np.zeros(2), [1, 1])

@@ -8,6 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from flowahead.errors import DataError
 from flowahead.mixture import IncrementalGMM
 
 
@@ -115,3 +116,59 @@ def test_truncated_file_is_refused(tmp_path):
 def test_missing_file_is_reported():
     with pytest.raises(FileNotFoundError, match="not found"):
         IncrementalGMM.load("/nonexistent/model.npz")
+
+
+def test_state_arrays_round_trip_in_memory_and_are_the_file(tmp_path):
+    model = _trained("block")
+    state = model.state_arrays()
+    model.save(tmp_path / "m.npz")
+    with np.load(tmp_path / "m.npz") as data:
+        assert sorted(data.files) == sorted(state)
+        for name in data.files:
+            np.testing.assert_array_equal(data[name], state[name])
+            assert data[name].dtype == state[name].dtype
+    rebuilt = IncrementalGMM.from_state_arrays(state)
+    assert rebuilt.options() == model.options()
+    more = np.random.default_rng(32).normal(size=(50, 5)) * 3
+    model.partial_fit(more)
+    rebuilt.partial_fit(more)
+    np.testing.assert_array_equal(rebuilt.precisions_, model.precisions_)
+    np.testing.assert_array_equal(rebuilt.last_posterior_, model.last_posterior_)
+
+
+def test_state_arrays_are_copies():
+    model = _trained()
+    state = model.state_arrays()
+    before = {name: value.copy() for name, value in state.items()}
+    model.partial_fit(np.random.default_rng(33).normal(size=(20, 5)) * 3)
+    for name, value in state.items():
+        np.testing.assert_array_equal(value, before[name])
+    rebuilt = IncrementalGMM.from_state_arrays(state)
+    state["mean"][:] = 0.0  # the rebuilt model does not share the caller's arrays
+    np.testing.assert_array_equal(rebuilt.means_, before["mean"])
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda a: a.pop("sp"), "missing array 'sp'"),
+        (lambda a: a.update(ids=a["ids"].astype(np.float64)), "array 'ids'"),
+        (lambda a: a.update(counters=np.zeros(2, np.int64)), "array 'counters'"),
+        (lambda a: a.update(options=np.array("[1, 2]")), "invalid model options"),
+    ],
+)
+def test_damaged_state_arrays_are_data_errors_naming_the_array(change, message):
+    state = _trained().state_arrays()
+    change(state)
+    with pytest.raises(DataError, match=message):
+        IncrementalGMM.from_state_arrays(state)
+    with pytest.raises(DataError, match=f"^model.npz: {message}"):
+        IncrementalGMM.from_state_arrays(state, source="model.npz")
+
+
+def test_a_single_npy_array_is_refused(tmp_path):
+    path = tmp_path / "x.npz"
+    with open(path, "wb") as handle:
+        np.save(handle, np.zeros(3))
+    with pytest.raises(DataError, match="not an IncrementalGMM file"):
+        IncrementalGMM.load(path)

@@ -5,9 +5,12 @@ It knows nothing of robots or images. :class:`IncrementalGMM` learns one sample 
 ``means_``, ``covariances_``, ``precisions_``, ``sp_``, ``ages_``, ``component_ids_``,
 ``last_posterior_``), scores densities (``score_samples``, ``predict_proba``), conditions on
 chosen inputs (``predict``, ``predictive``, ``log_predictive``) and persists itself
-(``save``, ``load``). Modules: igmm (the learner), store (component arrays), screening (the
-bounded Mahalanobis pass), numerics (rank-one updates, exact precisions), conditioning
-(GMR and its factor cache), capping (the max_components rule), persistence, validation.
+(``state_arrays`` / ``from_state_arrays`` as named arrays, ``save`` / ``load`` as an .npz).
+Modules: igmm (the learner), store (component arrays), screening (the bounded Mahalanobis
+pass), numerics (rank-one updates, exact precisions), conditioning (GMR and its factor
+cache), capping (the max_components rule), persistence, validation. Only igmm holds the
+learner's state: the other modules take a ComponentStore and plain values, and none
+imports igmm (tests/mixture/test_structure.py).
 """
 
 from flowahead.mixture.igmm import IncrementalGMM

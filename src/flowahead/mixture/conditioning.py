@@ -140,12 +140,12 @@ def _in_chunks(store: ComponentStore, rows: np.ndarray, fn: Callable[[np.ndarray
 class ConditionerCache:
     """Conditioning factors of one component store for its recently used input / output splits.
 
-    ``screen``: whether single-row queries skip negligible components (see ``_screen``).
+    With ``screen``, ``predict`` and ``predict_proba`` of one row skip the components that
+    a bound shows to be negligible (see ``_screen``).
     """
 
-    def __init__(self, store: ComponentStore, *, screen: bool):
+    def __init__(self, store: ComponentStore):
         self.store = store
-        self._screen_queries = screen
         self._marginals = _RowCache(store)
         self._conditionals = _RowCache(store)
         self._checked: dict[Any, Any] = {}  # validated index lists, by content
@@ -267,11 +267,7 @@ class ConditionerCache:
         """
         store = self.store
         dx = in_idx.size
-        if (
-            X.shape[0] != 1
-            or not self._screen_queries
-            or not worth_screening(chosen.size, dx * (dx + dy))
-        ):
+        if X.shape[0] != 1 or not worth_screening(chosen.size, dx * (dx + dy)):
             return chosen
         mean_in = store.mean[chosen][:, in_idx]
         log_sp, logdet = np.log(store.sp[chosen]), marginal["logdet_in"][chosen]
@@ -300,12 +296,15 @@ class ConditionerCache:
         cond = self.conditional(in_idx, out_idx, marginal)
         return rows, in_idx, out_idx, chosen, marginal, cond
 
-    def predict(self, X, input_idx, output_idx, mode: str, mass_threshold) -> np.ndarray:
+    def predict(
+        self, X, input_idx, output_idx, mode: str, mass_threshold, *, screen: bool
+    ) -> np.ndarray:
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
         out = np.empty((rows.shape[0], out_idx.size), self.store.dtype)
-        chosen = self._screen(rows, in_idx, chosen, marginal, out_idx.size)
+        if screen:
+            chosen = self._screen(rows, in_idx, chosen, marginal, out_idx.size)
         for part, err, log_h in self._responsibilities(
             rows, in_idx, chosen, marginal, out_idx.size
         ):
@@ -321,13 +320,14 @@ class ConditionerCache:
                 out[part] = np.einsum("nk,knd->nd", normalise_log(log_h)[0], means)
         return out[0] if np.ndim(X) == 1 else out
 
-    def predict_proba(self, X, input_idx, mass_threshold) -> np.ndarray:
+    def predict_proba(self, X, input_idx, mass_threshold, *, screen: bool) -> np.ndarray:
         in_idx = self._indices(input_idx)
         rows = as_samples(X, in_idx.size, self.store.dtype, name="X")
         chosen = chosen_components(self.store, mass_threshold)
         marginal = self.marginal(in_idx)
         probs = np.zeros((rows.shape[0], self.store.k))
-        chosen = self._screen(rows, in_idx, chosen, marginal, 0)
+        if screen:
+            chosen = self._screen(rows, in_idx, chosen, marginal, 0)
         for part, _, log_h in self._responsibilities(rows, in_idx, chosen, marginal, 0):
             probs[part, chosen] = normalise_log(log_h)[0]
         return probs

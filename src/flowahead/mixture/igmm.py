@@ -181,7 +181,7 @@ class IncrementalGMM:
         self._screen_waste = 0.0  # running share of screenings that fell back to all
         self.n_samples_seen_ = 0
         self.last_posterior_: np.ndarray | None = None
-        self._conditioners = conditioning.ConditionerCache(self._store, screen=self.screen)
+        self._conditioners = conditioning.ConditionerCache(self._store)
 
     def _novelty_threshold(self) -> float:
         if self.novelty == "chi2":
@@ -454,7 +454,7 @@ class IncrementalGMM:
             probs = np.zeros_like(terms)
             probs[:, chosen] = normalise_log(terms[:, chosen])[0]
             return probs
-        return self._conditioners.predict_proba(X, input_idx, mass_threshold)
+        return self._conditioners.predict_proba(X, input_idx, mass_threshold, screen=self.screen)
 
     # ------------------------------------------------------------------ prediction (GMR)
 
@@ -486,7 +486,9 @@ class IncrementalGMM:
         """
         check_choice("mode", mode, ("mean", "map"))
         self._require_components()
-        return self._conditioners.predict(X, input_idx, output_idx, mode, mass_threshold)
+        return self._conditioners.predict(
+            X, input_idx, output_idx, mode, mass_threshold, screen=self.screen
+        )
 
     def predictive(
         self, x: Any, input_idx: Any, output_idx: Any, mass_threshold: float | None = None
