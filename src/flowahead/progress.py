@@ -45,3 +45,11 @@ def track(items: Iterable[T], description: str, total: int | None = None) -> Ite
         for item in items:
             yield item
             progress.advance(task)
+
+
+def say(message: str) -> None:
+    """Print a rich-markup status line on stderr (silent when progress is off)."""
+    if progress_enabled():
+        from rich.console import Console
+
+        Console(stderr=True).print(message)

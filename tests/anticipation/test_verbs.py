@@ -102,7 +102,10 @@ def test_evaluate_refuses_a_model_that_saw_the_test_frames(rec_path, tmp_path, c
     [
         (["align", "missing.h5"], "not found"),
         (["learn", "{rec}", "--out", "{tmp}/m.npz", "--horizon", "soon"], "--horizon"),
-        (["learn", "{rec}", "--out", "{tmp}/m.npz", "--action", "bogus"], "action_encoding"),
+        (
+            ["learn", "{rec}", "--out", "{tmp}/m.npz", "--action", "bogus"],
+            "action encoding 'bogus'",
+        ),
         (["evaluate", "{rec}", "--model", "{rec}", "--out", "{tmp}/m.json"], "not a flowahead"),
     ],
 )

@@ -38,7 +38,7 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     first = _check_run(out)
     # Same arguments: every stage comes from the cache and the numbers are the same.
     assert main(["demo", "--quick", "--out", str(out)]) == 0
-    stages = json.loads((out / "results.json").read_text())["stages"]
+    stages = json.loads((out / "results.json").read_text())["result"]["stages"]
     assert stages and all(s["reused"] for s in stages)
     assert read_metrics(out / "metrics.json")["prediction"] == first["prediction"]
     # The report can be rebuilt from the saved results alone.

@@ -99,3 +99,16 @@ def test_summary_and_threshold_choice():
     assert out["false_alarms_per_min"] == 0.0
     with pytest.raises(ValueError, match="differ in length"):
         pr_auc(np.zeros(3), np.zeros(4, dtype=bool), RATE)
+
+
+def test_a_stream_without_any_bump_has_no_contact_and_unknown_recall():
+    """A robot without bumper (issue: `zip() argument 2 is longer than argument 1`)."""
+    from flowahead.evaluation.collision_metrics import collision_summary, contact_mask
+
+    bump = np.zeros(300, bool)
+    assert not contact_mask(bump, 15.0).any()
+    signal = np.linspace(0, 1, 300)
+    out = collision_summary(signal, bump, 15.0, threshold=0.5)
+    assert out["n_bumps"] == 0 and np.isnan(out["recall_at_1s"]) and np.isnan(out["pr_auc_2s"])
+    # every alarm onset is false: one held alarm from frame 150 re-arming every 3 s
+    assert out["false_alarms_per_min"] == pytest.approx(4 / (300 / 15 / 60))

@@ -8,6 +8,7 @@ from matplotlib.collections import PathCollection, PolyCollection
 from matplotlib.quiver import Quiver
 
 from flowahead.evaluation import figures as F
+from flowahead.evaluation.figure_data import floor_vertical_flow
 
 
 def _points_drawn(ax) -> int:
@@ -28,7 +29,7 @@ def test_floor_vertical_flow_is_a_nan_aware_mean_of_the_bottom_rows():
     flow = rng.normal(size=(50, 4, 5, 2))
     flow[3, 3, 2, 1] = np.nan
     flow[4, 2:, :, 1] = np.nan
-    got = F.floor_vertical_flow(flow, 2)
+    got = floor_vertical_flow(flow, 2)
     for n in range(50):
         vals = [flow[n, r, c, 1] for r in (2, 3) for c in range(5) if np.isfinite(flow[n, r, c, 1])]
         assert (np.isnan(got[n]) and not vals) or got[n] == pytest.approx(np.mean(vals))

@@ -15,10 +15,12 @@ from flowahead.anticipation.baselines import NaiveForecaster  # noqa: E402
 from flowahead.anticipation.collision import CollisionAnticipator  # noqa: E402
 from flowahead.anticipation.forecaster import FlowForecaster  # noqa: E402
 from flowahead.evaluation.protocols import (  # noqa: E402
+    collision_scores,
     evaluate_model,
     held_out,
+    held_out_scores,
     learn_recordings,
-    learning_curve,
+    learnt_naive,
     model_size_sweep,
     prequential,
 )
@@ -67,12 +69,35 @@ def test_held_out_does_not_learn_the_test_run(rec):
     assert fc.n_learnt_ == learnt and scores.relative_reduction > 0.5
 
 
-def test_learning_curve_windows(rec):
-    scores, _ = prequential(FlowForecaster(4, grid=GRID), rec, progress=False)
-    ends, values = learning_curve(scores, 15.0, window_s=20.0)
-    assert ends.tolist() == [20.0, 40.0, 60.0, 80.0][: len(ends)] and len(ends) == 3
-    first = np.nanmean(scores.errors[:300]) / np.nanmean(scores.errors_naive[:300])
-    assert values[0] == pytest.approx(1 - first)
+def test_batch_held_out_scores_equal_the_tick_by_tick_trace(rec):
+    """held_out_scores (all pairs at once, optionally strided) and run_stream's per-tick
+    predict_one score the same model alike; the naive reference scores zero."""
+    train, test = rec.slice(0, 800), rec.slice(800, 1200)
+    fc = learn_recordings(FlowForecaster(4, grid=GRID), [train])
+    naive = learnt_naive(4, GRID, train)
+    batch = held_out_scores(fc, test, naive)
+    scores, _, _ = held_out(FlowForecaster(4, grid=GRID), train, test, progress=False)
+    assert batch.aepe == pytest.approx(scores.aepe, rel=1e-9)
+    assert batch.log_likelihood_ratio == pytest.approx(scores.log_likelihood_ratio, rel=1e-9)
+    strided = held_out_scores(fc, test, naive, stride=3)
+    assert strided.n_frames == len(range(0, 400 - 4, 3))
+    own = held_out_scores(naive, test, naive)
+    assert own.relative_reduction == 0.0 and own.log_likelihood_ratio == 0.0
+
+
+def test_collision_scores_pick_the_best_learning_run_signal():
+    rate = 15.0
+    bump = np.zeros(900, bool)
+    bump[[200, 500, 800]] = True
+    good = np.zeros(900)
+    for b in (200, 500, 800):
+        good[b - 20 : b] = 0.9  # rises 1.3 s before each bump
+    noise = np.random.default_rng(0).random(900) * 0.5
+    per, main = collision_scores({"a": noise, "b": good}, bump, {"a": noise, "b": good}, bump, rate)
+    assert main == "b" and per["b"]["recall_at_1s"] == 1.0
+    assert per["b"]["learn_pr_auc_2s"] > per["a"]["learn_pr_auc_2s"]
+    _, tie = collision_scores({"a": good, "b": good}, bump, {"a": good, "b": good}, bump, rate)
+    assert tie == "a"  # a tie goes to the first listed
 
 
 def test_size_sweep_and_evaluate_model(rec):
@@ -81,15 +106,15 @@ def test_size_sweep_and_evaluate_model(rec):
         lambda **kw: FlowForecaster(4, grid=GRID, **kw),
         train,
         test,
-        scales=(1.0, 0.3),
+        [{"initial_std_scale": 1.0}, {"initial_std_scale": 0.3}],
         progress=False,
     )
-    sizes = [r["with_action"]["n_components"] for r in rows]
-    assert sizes[1] > sizes[0]
+    sizes = [r["scores"].n_components for r in rows if r["action"]]
+    assert sizes[1] > sizes[0] and [r["action"] for r in rows] == [True, False, True, False]
     model = learn_recordings(FlowForecaster(4, grid=GRID), [train])
     out = evaluate_model(
         model, train, test, anticipators={"credit": CollisionAnticipator()}, progress=False
     )
-    assert out["collision"]["n_bumps"] == 1 and out["collision"]["anticipator"] == "credit"
+    assert out["collision"]["n_bumps"] == 1 and out["collision"]["main"] == "credit"
     wa, wo = out["prediction"]["with_action"], out["prediction"]["without_action"]
     assert wa["relative_reduction"] > wo["relative_reduction"]

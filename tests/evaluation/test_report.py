@@ -16,49 +16,25 @@ from flowahead.evaluation.report import (
     FIGURES,
     build_report,
     check_report,
-    load_results,
     paper_comparison_rows,
-    write_results,
+)
+from flowahead.evaluation.results import (
+    FigureData,
+    ModelRow,
+    Prediction,
+    example_result,
+    load_run,
+    save_run,
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def synthetic_metrics(reduction: float = 0.55) -> dict:
-    part = {
-        "aepe": 0.8,
-        "aepe_naive": 1.6,
-        "relative_reduction": reduction,
-        "log_likelihood_ratio": 1.2,
-        "n_components": 80,
-    }
-    return {
-        "alignment": {
-            "estimated_delay_frames": 6,
-            "true_delay_frames": 6,
-            "curve": {
-                "candidates_frames": list(range(10)),
-                "log_likelihood": [-((d - 6) ** 2) for d in range(10)],
-            },
-        },
-        "prediction": {
-            "horizon_frames": 6,
-            "with_action": part,
-            "without_action": {**part, "relative_reduction": 0.2},
-        },
-        "collision": {
-            "n_bumps": 3,
-            "recall_at_1s": 0.67,
-            "median_lead_s": 1.4,
-            "false_alarms_per_min": 0.5,
-            "pr_auc_2s": 0.4,
-        },
-        "flow": {"method": "dis", "aepe_vs_ground_truth": 0.3},
-        "timing": {"flow_ms_per_frame": 2.0, "learn_predict_ms_per_step": 1.5},
-    }
+    return example_result(reduction).metrics()
 
 
-def synthetic_run(run_dir: Path, *, frames: bool = True) -> None:
+def synthetic_arrays(frames: bool = True) -> dict:
     rng = np.random.default_rng(1)
     n, rows, cols = 600, 4, 5
     action = np.repeat(rng.integers(0, 5, n // 30), 30).astype(np.int8)
@@ -78,8 +54,8 @@ def synthetic_run(run_dir: Path, *, frames: bool = True) -> None:
         "align_candidates": np.arange(10),
         "align_loglik": -((np.arange(10) - 6.0) ** 2),
         "time_test": t,
-        "signal": rng.random(n),
-        "signal_td": rng.random(n),
+        "signal_credit": rng.random(n),
+        "signal_looming": rng.random(n),
         "bump_test": rng.random(n) < 0.01,
         "flow_test": flow,
         "predicted_test": flow * 0.9,
@@ -91,41 +67,25 @@ def synthetic_run(run_dir: Path, *, frames: bool = True) -> None:
             "frame_observed": flow[:2],
             "frame_predicted": flow[1:3],
         }
-    sweep = {
-        name: {
-            "n_components": [10, 30, 90],
-            "relative_reduction": [0.2, 0.4, 0.5],
-            "log_likelihood_ratio": [0.5, 1.0, 1.2],
-        }
-        for name in ("with_action", "without_action")
-    }
-    results = {
-        "title": "synthetic run",
-        "rate_hz": 15.0,
-        "metrics": synthetic_metrics(),
-        "regions": [[-0.5, -0.5, 0.5, 0.5], [0.5, 0.5, 1.5, 1.5]],
-        "sweep": sweep,
-        "learning_curve": {
-            "with_action": {"minutes": [0.5, 1, 2], "relative_reduction": [0.1, 0.3, 0.5]}
-        },
-        "baselines": [
-            {
-                "name": "naive",
-                "action": False,
-                "aepe": 1.6,
-                "relative_reduction": 0.0,
-                "log_likelihood_ratio": 0.0,
-                "n_components": None,
-                "seconds": 0.1,
-            }
-        ],
-        "stages": [{"name": "simulate", "seconds": 12.5, "reused": False}],
-        "settings": {"minutes": 1.0},
-        "frame_titles": ["a", "b"],
-        "collision_threshold": 0.5,
-        "nan_value": float("nan"),
-    }
-    write_results(run_dir, results, arrays)
+    return arrays
+
+
+def synthetic_run(run_dir: Path, *, frames: bool = True, topdown=()) -> None:
+    sweep = tuple(
+        ModelRow(f"size {k}", f"s{k}", flag, Prediction(1.0, 2.0, red, llr, llr, k), 1.0, std)
+        for flag in (True, False)
+        for k, red, llr, std in ((10, 0.2, 0.5, 1.0), (30, 0.4, 1.0, 0.5), (90, 0.5, 1.2, 0.25))
+    )
+    result = example_result(
+        0.55, sweep=sweep, source="synthetic run", flow_aepe_vs_ground_truth=float("nan")
+    )
+    figures = FigureData(
+        regions=((-0.5, -0.5, 0.5, 0.5), (0.5, 0.5, 1.5, 1.5)),
+        conditional_horizons=(1, 2, 5),
+        frame_titles=("a", "b"),
+        topdown_images=tuple(topdown),
+    )
+    save_run(run_dir, result, figures, synthetic_arrays(frames))
 
 
 def check_report_references(report: Path) -> None:
@@ -157,8 +117,9 @@ def test_figures_lacking_data_are_left_out(tmp_path):
 
 def test_nan_is_saved_as_null_and_round_trips(tmp_path):
     synthetic_run(tmp_path)
-    results, arrays = load_results(tmp_path)
-    assert results["nan_value"] is None
+    result, figures, arrays = load_run(tmp_path)
+    assert result.flow_aepe_vs_ground_truth is None  # NaN saved as null: "not available"
+    assert result.source == "synthetic run" and figures.frame_titles == ("a", "b")
     assert arrays["flow_learn"].shape == (600, 4, 5, 2)
 
 
@@ -232,17 +193,16 @@ def test_check_report_finds_broken_references(tmp_path):
 
 
 def test_simulator_maps_are_embedded_instead_of_the_odometry_path(tmp_path):
-    synthetic_run(tmp_path)
     from flowahead.evaluation import figures as F
-    from flowahead.evaluation.report import load_results
 
     F.save_figure(F.path_figure(np.zeros((3, 2)), []), tmp_path / "topdown_learning.png")
-    results, arrays = load_results(tmp_path)
-    results["topdown_images"] = [
-        {"file": "topdown_learning.png", "heading": "Top-down map", "caption": "room"},
-        {"file": "missing.png", "heading": "gone"},
-    ]
-    write_results(tmp_path, results, arrays)
+    synthetic_run(
+        tmp_path,
+        topdown=[
+            {"file": "topdown_learning.png", "heading": "Top-down map", "caption": "room"},
+            {"file": "missing.png", "heading": "gone"},
+        ],
+    )
     (tmp_path / "metrics.json").write_text("{}")
     report = build_report(tmp_path)
     assert check_report(report) == []

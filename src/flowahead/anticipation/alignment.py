@@ -26,17 +26,37 @@ flow[t + T] is then driven by the current action A_t.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from flowahead.anticipation.features import encode_action
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.io.recording import Recording
 from flowahead.mixture import IncrementalGMM
 from flowahead.progress import track
 
 DEFAULT_MAX_DELAY_S = 1.0
+
+
+def candidate_delays(max_delay_s: float, rate_hz: float) -> np.ndarray:
+    """Candidate delays 0 .. D frames, D the first whole frame at or beyond ``max_delay_s``.
+
+    Rounding up keeps the largest delay asked for among the candidates (0.47 s at 15 Hz is
+    7.05 frames: 8 is a candidate, where rounding to 7 would leave the truth outside the
+    range); a product that is a whole number up to float error (0.8 s x 15 Hz =
+    12.000000000000002) is that number.
+
+    >>> candidate_delays(0.8, 15.0).tolist()[-1], candidate_delays(0.47, 15.0).tolist()[-1]
+    (12, 8)
+    """
+    if not (np.isfinite(max_delay_s) and max_delay_s > 0):
+        raise InvalidParameterError(
+            f"max delay must be a positive number of seconds, got {max_delay_s}"
+        )
+    return np.arange(0, int(math.ceil(max_delay_s * rate_hz - 1e-9)) + 1)
 
 
 @dataclass(frozen=True)
@@ -105,7 +125,7 @@ def flow_modes(flow: np.ndarray, n_modes: int) -> np.ndarray:
     f = np.asarray(flow, dtype=np.float64).reshape(flow.shape[0], -1)
     ok = np.isfinite(f).all(axis=1)
     if ok.sum() < max(10, n_modes + 1):
-        raise ValueError(f"too few frames with finite flow ({int(ok.sum())}) to align")
+        raise DataError(f"too few frames with finite flow ({int(ok.sum())}) to align")
     centre = f[ok].mean(axis=0)
     _, _, vt = np.linalg.svd(f[ok] - centre, full_matrices=False)
     modes = np.full((f.shape[0], n_modes), np.nan)
@@ -117,7 +137,7 @@ def flow_modes(flow: np.ndarray, n_modes: int) -> np.ndarray:
 def _stream_inputs(recording: Recording, flow_stream: str) -> np.ndarray:
     flow = getattr(recording, flow_stream, None)
     if flow is None:
-        raise ValueError(
+        raise DataError(
             f"recording has no '{flow_stream}' stream; run `flowahead flow` on it first"
         )
     return flow
@@ -196,10 +216,10 @@ def estimate_delay(
     """
     rate = recording.rate_hz
     if candidates is None:
-        candidates = range(0, int(np.ceil(DEFAULT_MAX_DELAY_S * rate)) + 1)
+        candidates = candidate_delays(DEFAULT_MAX_DELAY_S, rate)
     cand = np.array(sorted({int(c) for c in candidates}), dtype=np.int64)
     if cand.size == 0 or cand.min() < 0:
-        raise ValueError("candidate delays must be non-negative integers (frames)")
+        raise InvalidParameterError("candidate delays must be non-negative integers (frames)")
     s = flow_modes(_stream_inputs(recording, flow_stream), n_modes)
     first = int(cand.max()) + 2  # every candidate scores frames t = first .. N-1
     t = np.arange(first, recording.n_frames)
@@ -207,7 +227,7 @@ def estimate_delay(
     t = t[ok]
     skip = int(round(skip_s * rate))
     if t.size <= skip + 10:
-        raise ValueError(
+        raise DataError(
             f"recording too short to align: {recording.n_frames} frames, need more than "
             f"{first + skip + 10} with flow"
         )
@@ -234,7 +254,7 @@ def estimate_delay(
         log_likelihood=scores,
         best_frames=best,
         best_s=best / rate,
-        true_frames=None if true_s is None else float(true_s) * rate,
+        true_frames=None if true_s is None else round(float(true_s) * rate, 9),
         rate_hz=rate,
         n_pairs=int(t.size - skip),
     )

@@ -114,7 +114,7 @@ class Anticipator(ABC):
     ) -> float:
         """Signal of this tick without learning anything from it."""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (a hook: most anticipators keep no history)
         """A new recording starts: forget the short-term history, keep what was learnt."""
 
     @property

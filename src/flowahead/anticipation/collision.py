@@ -117,6 +117,11 @@ class CollisionAnticipator(AnticipatorBase):
         """:meth:`for_rate` at the stream's rate."""
         return cls.for_rate(spec.rate_hz, **options)
 
+    def reset(self) -> None:
+        """A new recording: no credit reaches back into the previous one."""
+        self._recent.clear()
+        self._released = None
+
     def values(self, component_ids: np.ndarray) -> np.ndarray:
         """Collision value of each component id (0 for components never active)."""
         ids = np.asarray(component_ids, dtype=np.int64)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.io.actions import ACTION_COMMANDS, ACTION_NAMES, ANGULAR_SPEED, LINEAR_SPEED
 
 ACTION_ENCODINGS = ("onehot", "command", "none")
@@ -53,14 +54,14 @@ class FeatureSpec:
 
     def __post_init__(self) -> None:
         if self.action_encoding not in ACTION_ENCODINGS:
-            raise ValueError(
+            raise InvalidParameterError(
                 f"action_encoding must be one of {ACTION_ENCODINGS}, got {self.action_encoding!r}"
             )
         if self.target not in TARGETS:
-            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
+            raise InvalidParameterError(f"target must be one of {TARGETS}, got {self.target!r}")
         rows, cols = (int(g) for g in self.grid)
         if rows < 1 or cols < 1:
-            raise ValueError(f"grid must be two positive integers, got {self.grid}")
+            raise InvalidParameterError(f"grid must be two positive integers, got {self.grid}")
         object.__setattr__(self, "grid", (rows, cols))
 
     @property
@@ -132,16 +133,16 @@ def encode_action(action: Any, command: Any, encoding: str) -> np.ndarray:
     if encoding == "command":
         if cmd is None:
             if np.any(a < 0):
-                raise ValueError("action -1 (continuous) needs its command for encoding")
+                raise DataError("action -1 (continuous) needs its command for encoding")
             cmd = ACTION_COMMANDS[a].astype(np.float64)
         return cmd / _SPEEDS
     if encoding != "onehot":
-        raise ValueError(f"unknown action encoding {encoding!r}")
+        raise InvalidParameterError(f"unknown action encoding {encoding!r}")
     if np.any(a >= len(ACTION_NAMES)) or np.any(a < -1):
-        raise ValueError(f"action must be in -1..{len(ACTION_NAMES) - 1}")
+        raise DataError(f"action must be in -1..{len(ACTION_NAMES) - 1}")
     if np.any(a < 0):
         if cmd is None:
-            raise ValueError("action -1 (continuous) needs its command for one-hot encoding")
+            raise DataError("action -1 (continuous) needs its command for one-hot encoding")
         cont = a < 0
         dist = np.linalg.norm(
             (cmd[cont, None, :] - ACTION_COMMANDS[None].astype(np.float64)) / _SPEEDS, axis=2
@@ -172,7 +173,7 @@ def assemble_inputs(
     f = _rows(flow)
     n = f.shape[0]
     if f.shape[1] != spec.n_flow:
-        raise ValueError(
+        raise DataError(
             f"flow has {f.shape[1]} numbers per frame, grid {spec.grid} needs {spec.n_flow}"
         )
     parts = [f, encode_action(action, command, spec.action_encoding)]
@@ -202,7 +203,7 @@ def horizon_pairs(
     Rows with NaN are kept; callers drop or marginalise them.
     """
     if horizon < 1:
-        raise ValueError(f"horizon must be at least 1 frame, got {horizon}")
+        raise InvalidParameterError(f"horizon must be at least 1 frame, got {horizon}")
     n = flow.shape[0]
     if n <= horizon:
         return np.zeros((0, spec.input_dim)), np.zeros((0, spec.output_dim))

@@ -98,7 +98,7 @@ def expansion_rates(
     f = np.asarray(flow, dtype=np.float64)
     rows, cols = len(y_centres), len(x_centres)
     if f.shape != (rows, cols, 2):
-        raise ValueError(f"flow grid must have shape ({rows}, {cols}, 2), got {f.shape}")
+        raise DataError(f"flow grid must have shape ({rows}, {cols}, 2), got {f.shape}")
     du_dx = _slopes(f[..., 0], np.broadcast_to(x_centres, (rows, cols)))
     dv_dy = _slopes(f[..., 1].T, np.broadcast_to(y_centres, (cols, rows)))
     return du_dx * rate_hz, dv_dy * rate_hz

@@ -88,6 +88,12 @@ class TDCollisionValue(AnticipatorBase):
         """:meth:`for_rate` at the stream's rate."""
         return cls.for_rate(spec.rate_hz, **options)
 
+    def reset(self) -> None:
+        """A new recording: no TD transition or eligibility spans two recordings."""
+        self._prev = None
+        self._released = None
+        self._table.column("trace")[:] = 0.0
+
     def component_signal(self, activations: np.ndarray, component_ids: np.ndarray) -> float:
         """v(x) for the given activations, in [0, 1]."""
         ids, p = active_components(activations, component_ids, self.min_activation)

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from flowahead.errors import FlowaheadError
+from flowahead.errors import FlowaheadError, InvalidParameterError
 
 _console = Console()
 
@@ -54,22 +54,22 @@ def plot_alignment(estimate, path: Path) -> Path:
 
 
 def _align(rec, max_delay_s: float, flow_stream: str, progress: bool):
-    from flowahead.anticipation.alignment import estimate_delay
+    from flowahead.anticipation.alignment import candidate_delays, estimate_delay
 
-    if not max_delay_s > 0:
-        raise ValueError(f"--max-delay-s must be positive, got {max_delay_s}")
-    candidates = range(0, int(round(max_delay_s * rec.rate_hz)) + 1)
+    if flow_stream not in ("flow", "flow_gt"):
+        raise InvalidParameterError(f"--flow-stream must be flow or flow_gt, got {flow_stream!r}")
+    candidates = candidate_delays(max_delay_s, rec.rate_hz)
     return estimate_delay(rec, candidates, flow_stream=flow_stream, progress=progress)
 
 
 def _split(rec, test_minutes: float):
     if test_minutes < 0:
-        raise ValueError(f"--test-minutes must be non-negative, got {test_minutes}")
+        raise InvalidParameterError(f"--test-minutes must be non-negative, got {test_minutes}")
     n_test = int(round(test_minutes * 60 * rec.rate_hz))
     if n_test == 0:
         return rec, None
     if n_test >= rec.n_frames - 2 * 15 * rec.rate_hz:
-        raise ValueError(
+        raise InvalidParameterError(
             f"--test-minutes {test_minutes} leaves too little of the "
             f"{rec.n_frames / rec.rate_hz / 60:.1f}-minute recording to learn from"
         )
@@ -115,7 +115,7 @@ def register(app: typer.Typer) -> None:
         recording: Path = typer.Argument(..., help="Recording (HDF5) with flow."),
         out: Path = typer.Option(..., "--out", help="Model file to write (.npz)."),
         horizon: str = typer.Option("auto", help="T in frames, or 'auto' (estimated delay)."),
-        action: str = typer.Option("onehot", help="Action encoding: onehot, command or none."),
+        action: str = typer.Option("onehot", help="Action encoding: onehot or command."),
         covariance: str = typer.Option("full", help="full or block (the paper)."),
         mode: str = typer.Option("mean", help="mean (regression) or map (the paper)."),
         novelty_level: float = typer.Option(1e-3, help="Chi-square novelty level beta."),
@@ -126,24 +126,20 @@ def register(app: typer.Typer) -> None:
         max_delay_s: float = typer.Option(1.0, help="Largest candidate delay for 'auto'."),
     ) -> None:
         """Learn a FlowForecaster online from a Recording and save it."""
-        from flowahead.anticipation.forecaster import FlowForecaster
+        from dataclasses import replace
+
         from flowahead.evaluation.protocols import learn_recordings
+        from flowahead.evaluation.settings import ModelSettings, RunSettings
+        from flowahead.evaluation.stages import make_forecaster
 
         rec = _load(recording)
         train, _ = _split(rec, test_minutes)
+        model_settings = ModelSettings(action, covariance, mode, novelty_level, size_scale)
+        model_settings.validate()  # refuse bad options before the (long) alignment
+        settings = replace(RunSettings(), grid=rec.grid, model=model_settings)
 
-        def make(steps: int) -> FlowForecaster:
-            return FlowForecaster(
-                steps,
-                grid=rec.grid,
-                action_encoding=action,
-                covariance=covariance,
-                mode=mode,
-                novelty_level=novelty_level,
-                initial_std_scale=size_scale,
-            )
-
-        make(1)  # refuse bad options before the (long) alignment
+        def make(steps: int):
+            return make_forecaster(settings, steps)
         if horizon == "auto":
             est = _align(train, max_delay_s, "flow", progress=True)
             steps = est.horizon_frames
@@ -152,9 +148,11 @@ def register(app: typer.Typer) -> None:
             try:
                 steps = int(horizon)
             except ValueError:
-                raise ValueError(
+                raise InvalidParameterError(
                     f"--horizon must be an integer or 'auto', got {horizon!r}"
                 ) from None
+            if steps < 1:
+                raise InvalidParameterError(f"--horizon must be at least 1, got {steps}")
         model = make(steps)
         start = time.perf_counter()
         learn_recordings(model, [train])
@@ -188,9 +186,12 @@ def register(app: typer.Typer) -> None:
         max_delay_s: float = typer.Option(1.0, help="Largest candidate delay for alignment."),
     ) -> None:
         """Evaluate prediction, alignment and collision anticipation; write metrics.json."""
-        from flowahead.anticipation.collision import CollisionAnticipator
+        from flowahead.anticipation.anticipator import (
+            ANTICIPATOR_NAMES,
+            StreamSpec,
+            make_anticipator,
+        )
         from flowahead.anticipation.forecaster import FlowForecaster
-        from flowahead.anticipation.td import TDCollisionValue
         from flowahead.evaluation.metrics_json import write_metrics
         from flowahead.evaluation.protocols import evaluate_model
 
@@ -201,7 +202,7 @@ def register(app: typer.Typer) -> None:
         else:
             train, held = _split(rec, test_minutes)
             if held is None:
-                raise ValueError("give --test or a positive --test-minutes")
+                raise InvalidParameterError("give --test or a positive --test-minutes")
         n_pairs = train.n_frames - fc.horizon
         if fc.n_learnt_ + fc.n_skipped_ > n_pairs:
             raise FlowaheadError(
@@ -215,8 +216,8 @@ def register(app: typer.Typer) -> None:
             train,
             held,
             anticipators={
-                "credit": CollisionAnticipator.for_rate(rec.rate_hz),
-                "td": TDCollisionValue.for_rate(rec.rate_hz),
+                name: make_anticipator(name, StreamSpec.of_recording(train))
+                for name in ANTICIPATOR_NAMES
             },
             max_false_alarms_per_min=max_false_alarms,
         )

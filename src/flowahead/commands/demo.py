@@ -16,10 +16,11 @@ def _value(value: Any, digits: int = 3) -> str:
     return str(value)
 
 
-def summary_table(metrics: dict[str, Any], stages: list[dict[str, Any]], wall_s: float):
+def summary_table(result):
     """The rich table printed at the end of a demo: headline metrics and stage times."""
     from rich.table import Table
 
+    metrics = result.metrics()
     pred = metrics["prediction"]
     wa, wo = pred["with_action"], pred["without_action"]
     col, align = metrics["collision"], metrics["alignment"]
@@ -61,9 +62,9 @@ def summary_table(metrics: dict[str, Any], stages: list[dict[str, Any]], wall_s:
     for row in rows:
         table.add_row(*row)
     times = ", ".join(
-        f"{s['name']} " + ("cached" if s["reused"] else f"{s['seconds']:.0f} s") for s in stages
+        f"{s.name} " + ("cached" if s.reused else f"{s.seconds:.0f} s") for s in result.stages
     )
-    table.caption = f"stages: {times}; wall {wall_s:.0f} s"
+    table.caption = f"stages: {times}; wall {result.wall_s:.0f} s"
     return table
 
 
@@ -86,6 +87,7 @@ def register(app: typer.Typer) -> None:
             help="Use this Recording (real/imported, e.g. from import-bag) instead of simulating.",
         ),
         flow_method: str = typer.Option("dis", "--flow-method", help="dis, farneback or phase."),
+        grid: str = typer.Option("5x4", "--grid", help="Flow grid COLSxROWS."),
     ) -> None:
         """Reproduce the paper end to end: data, flow, alignment, learning, collisions, report.
 
@@ -94,21 +96,22 @@ def register(app: typer.Typer) -> None:
         """
         from rich.console import Console
 
-        from flowahead.evaluation.demo import DemoSettings, run_demo
+        from flowahead.evaluation.pipeline import run
+        from flowahead.evaluation.settings import RunSettings
 
-        settings = DemoSettings.resolve(
+        settings = RunSettings.resolve(
             quick=quick,
             minutes=minutes,
-            out=out,
             world_seed=world_seed,
             recording=recording,
             flow_method=flow_method,
+            grid=grid,
         )
-        result = run_demo(settings)
+        result = run(settings, out, report=True)
         console = Console()
-        console.print(summary_table(result.metrics, result.stages, result.wall_s))
-        console.print(f"report: {result.report}")
-        console.print(f"metrics: {result.out / 'metrics.json'}")
+        console.print(summary_table(result))
+        console.print(f"report: {out / 'report.html'}")
+        console.print(f"metrics: {out / 'metrics.json'}")
 
     @app.command("report")
     def report(

@@ -155,10 +155,13 @@ class StageCache:
 
     Examples
     --------
-    >>> cache = StageCache(tmp_path)  # doctest: +SKIP
+    >>> import tempfile
+    >>> cache = StageCache(tempfile.mkdtemp())
     >>> stage = cache.run("square", {"x": 3}, lambda d: (d / "y.txt").write_text("9"))
-    >>> stage.file("y.txt").read_text()
-    '9'
+    >>> stage.file("y.txt").read_text(), stage.reused
+    ('9', False)
+    >>> cache.run("square", {"x": 3}, lambda d: 1 / 0).reused   # found: nothing recomputed
+    True
     """
 
     def __init__(self, root: str | os.PathLike[str]) -> None:

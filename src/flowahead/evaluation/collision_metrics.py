@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from sklearn.metrics import average_precision_score
 
+from flowahead.errors import DataError, InvalidParameterError
+
 DEFAULT_MAX_LEAD_S = 3.0
 DEFAULT_MIN_GAP_S = 1.0
 
@@ -32,13 +34,13 @@ def _check(signal: np.ndarray, bump: np.ndarray) -> tuple[np.ndarray, np.ndarray
     s = np.asarray(signal, dtype=np.float64).ravel()
     b = np.asarray(bump, dtype=bool).ravel()
     if s.shape != b.shape:
-        raise ValueError(f"signal ({s.shape[0]} frames) and bump ({b.shape[0]}) differ in length")
+        raise DataError(f"signal ({s.shape[0]} frames) and bump ({b.shape[0]}) differ in length")
     return s, b
 
 
 def _gap_frames(rate_hz: float, min_gap_s: float) -> int:
     if min_gap_s < 0:
-        raise ValueError(f"min_gap_s must be at least 0, got {min_gap_s}")
+        raise InvalidParameterError(f"min_gap_s must be at least 0, got {min_gap_s}")
     return int(round(min_gap_s * rate_hz))
 
 
@@ -63,7 +65,9 @@ def contact_mask(bump: np.ndarray, rate_hz: float, min_gap_s: float = DEFAULT_MI
     onsets = bump_onsets(b, rate_hz, min_gap_s)
     pressed = np.flatnonzero(b)
     mask = np.zeros(b.size, dtype=bool)
-    ends = np.concatenate([onsets[1:], [b.size]])
+    if onsets.size == 0:  # never pressed (a robot without bumper): no contact at all
+        return mask
+    ends = np.append(onsets[1:], b.size)
     for start, stop in zip(onsets.tolist(), ends.tolist(), strict=True):
         last = pressed[np.searchsorted(pressed, stop) - 1]
         mask[start : last + 1] = True

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import ScalarFormatter
 
+from flowahead.evaluation.figure_data import in_region
 from flowahead.files import atomic_path
 from flowahead.grid import Grid
 from flowahead.io.actions import ACTION_NAMES
@@ -53,14 +54,6 @@ def _draw_regions(ax, regions: Sequence[Sequence[float]]) -> None:
             fontsize=10,
             weight="bold",
         )
-
-
-def in_region(flow: np.ndarray, region: Sequence[float]) -> np.ndarray:
-    """Boolean mask of flow vectors (..., 2) inside the box (u0, v0, u1, v1)."""
-    u0, v0, u1, v1 = region
-    u, v = flow[..., 0], flow[..., 1]
-    with np.errstate(invalid="ignore"):
-        return (u >= u0) & (u <= u1) & (v >= v0) & (v <= v1)
 
 
 def flow_distribution_figure(
@@ -625,19 +618,6 @@ def integrate_odometry(velocity: np.ndarray, rate_hz: float) -> np.ndarray:
     step = velocity[:, 0] * dt
     xy = np.stack([np.cumsum(step * np.cos(yaw)), np.cumsum(step * np.sin(yaw))], axis=1)
     return np.vstack([[0.0, 0.0], xy[:-1]])
-
-
-def floor_vertical_flow(flow: np.ndarray, floor_rows: int) -> np.ndarray:
-    """Mean vertical flow (px/frame) of the bottom ``floor_rows`` grid rows per frame, NaN-aware.
-
-    With a camera tilted down the bottom rows see the floor, whose vertical flow follows the
-    forward speed: the clearest one-number view of the effect of an action.
-    """
-    v = np.asarray(flow, float)[:, -floor_rows:, :, 1].reshape(len(flow), -1)
-    ok = np.isfinite(v)
-    total = np.where(ok, v, 0.0).sum(axis=1)
-    count = ok.sum(axis=1)
-    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def busiest_window(events: np.ndarray, width: int) -> slice:

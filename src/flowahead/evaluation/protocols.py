@@ -1,47 +1,47 @@
-"""Evaluation protocols: prequential and held-out, model-size sweeps, learning curves.
+"""The evaluation engine: every experiment runs its forecasters and anticipators through here.
 
-Both protocols run a forecaster tick by tick along a Recording (``run_stream``) and record,
-for every tick t, the forecast made at t for t + T, the log-likelihood that forecast gives
-to the flow later observed, and the signals of any collision anticipators fed with the
-forecaster's component activations.
+A forecaster runs tick by tick along a Recording (:func:`run_stream`), which records for
+every tick t the forecast made at t for t + T, the log-likelihood that forecast gives the
+flow later observed, and the signal of each collision anticipator fed the same tick
+(flow, action, velocity, bump, forecast) through the one anticipator interface.
 
 * prequential: predict, then learn, along one stream; every score is of a pair the model
   had not learnt when it predicted.
 * held-out: learn on some runs, then predict another without learning (the frames scored
-  are never used for learning). Collision anticipators keep learning on the test run, but
-  each tick's signal is computed before that tick is learnt, so it is still a prediction.
+  are never used for learning); anticipators learn on the learning run and only signal on
+  the held-out one.
 
-The naive predictor OF_{t+T} = OF_t (baselines.NaiveForecaster) learns alongside on the
-same pairs and gives aepe_naive and the log-likelihood reference.
+The naive predictor OF_{t+T} = OF_t (baselines.NaiveForecaster) learns on the same pairs
+and gives ``aepe_naive`` and the log-likelihood reference. Collision signals are scored by
+:func:`collision_scores`: the alarm threshold is chosen on the learning run, the metrics are
+those of the held-out run, and the main anticipator is the one whose learning-run signal
+has the highest PR-AUC (held-out data unused).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from flowahead.anticipation.anticipator import Anticipator
 from flowahead.anticipation.baselines import NaiveForecaster
 from flowahead.anticipation.stream import StreamForecaster
-from flowahead.evaluation.collision_metrics import choose_threshold, collision_summary
+from flowahead.errors import DataError, RecordingError
+from flowahead.evaluation.collision_metrics import choose_threshold, collision_summary, pr_auc
 from flowahead.evaluation.prediction_metrics import (
     aae,
     aepe,
     log_likelihood_ratio,
+    median_log_likelihood_ratio,
     relative_reduction,
 )
+from flowahead.grid import Grid
 from flowahead.io.recording import Recording
 from flowahead.progress import track
-
-
-class Anticipator(Protocol):
-    """What run_stream needs of a collision anticipator."""
-
-    def update(self, activations: np.ndarray, component_ids: np.ndarray, bump: bool) -> float:
-        """Signal for this tick, then learn it."""
-        ...
 
 
 @dataclass
@@ -55,11 +55,13 @@ class StreamTrace:
         Forecast made at t for t + T (NaN where t + T is past the end).
     loglik, loglik_naive : (N,)
         log p(OF_{t+T} | X_t) of the forecaster and of the naive predictor (NaN where
-        unknown: past the end, NaN flow or warm-up).
+        unknown: past the end, NaN flow, warm-up, or not scored).
     signals : dict of str to (N,)
         Collision signals of the anticipators.
     n_components : (N,) int
         Model size after each tick.
+    step_seconds : float
+        Time spent forecasting (and learning) and in the anticipators, over all ticks.
     """
 
     horizon: int
@@ -68,13 +70,14 @@ class StreamTrace:
     loglik_naive: np.ndarray
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     n_components: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    step_seconds: float = 0.0
 
 
 @dataclass(frozen=True)
 class PredictionScores:
     """Prediction metrics over the scored frames (see prediction_metrics).
 
-    ``errors``/``errors_naive`` are per-frame AEPEs, for learning curves.
+    ``errors``/``errors_naive`` are per-frame AEPEs.
     """
 
     horizon_frames: int
@@ -84,6 +87,7 @@ class PredictionScores:
     aae: float
     aae_naive: float
     log_likelihood_ratio: float
+    median_log_likelihood_ratio: float
     n_components: int
     n_frames: int
     errors: np.ndarray = field(repr=False)
@@ -96,6 +100,7 @@ class PredictionScores:
             "aepe_naive": self.aepe_naive,
             "relative_reduction": self.relative_reduction,
             "log_likelihood_ratio": self.log_likelihood_ratio,
+            "median_log_likelihood_ratio": self.median_log_likelihood_ratio,
             "n_components": self.n_components,
             "aae_deg": self.aae,
             "aae_naive_deg": self.aae_naive,
@@ -103,18 +108,22 @@ class PredictionScores:
         }
 
 
-def _flow(recording: Recording) -> np.ndarray:
+def recording_flow(recording: Recording, grid: Grid | None = None) -> np.ndarray:
+    """The Recording's flow, checked against the model's grid."""
     if recording.flow is None:
-        raise ValueError("recording has no 'flow' stream; run `flowahead flow` on it first")
+        raise RecordingError("recording has no 'flow' stream; run `flowahead flow` on it first")
+    if grid is not None and tuple(recording.flow.shape[1:3]) != tuple(grid):
+        raise DataError(
+            f"recording flow grid {tuple(recording.flow.shape[1:3])} differs from the "
+            f"model's {tuple(grid)}"
+        )
     return recording.flow
 
 
-def _check_grid(forecaster: StreamForecaster, flow: np.ndarray) -> None:
-    if tuple(flow.shape[1:3]) != forecaster.spec.grid:
-        raise ValueError(
-            f"recording flow grid {tuple(flow.shape[1:3])} differs from the model's "
-            f"{forecaster.spec.grid}"
-        )
+def stream_pairs(model: StreamForecaster, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """All (X_t, Y_{t+T}) pairs of a Recording in a model's features."""
+    flow = recording_flow(rec, model.spec.grid)
+    return model.pairs(flow, rec.action, rec.velocity, rec.command)
 
 
 def run_stream(
@@ -122,12 +131,15 @@ def run_stream(
     recording: Recording,
     *,
     learn: bool = True,
-    anticipators: dict[str, Anticipator] | None = None,
+    anticipators: Mapping[str, Anticipator] | None = None,
+    learn_anticipators: bool | None = None,
     naive: NaiveForecaster | None = None,
+    score: bool = True,
+    on_tick: Callable[[int], None] | None = None,
     progress: bool = True,
     description: str = "forecasting",
 ) -> StreamTrace:
-    """Run a forecaster tick by tick along a Recording (see module docstring).
+    """Run a forecaster and anticipators tick by tick along a Recording.
 
     Parameters
     ----------
@@ -138,22 +150,40 @@ def run_stream(
     learn : bool
         Learn along the stream (prequential) or not (held-out test).
     anticipators : dict, optional
-        Collision anticipators updated every tick with the forecaster's activations.
+        Collision anticipators fed every tick; they are reset first (a new recording).
+    learn_anticipators : bool, optional
+        Whether they learn (update) or only signal; default: as ``learn``.
     naive : NaiveForecaster, optional
-        The naive reference, learning like the forecaster (a fresh one when None).
+        The naive reference of the log-likelihood scores (a fresh one when None); it learns
+        along with the forecaster when both ``learn`` and ``score``.
+    score : bool
+        Score each pair's log-likelihood (prequentially before learning it when learning).
+    on_tick : callable, optional
+        Called with t + 1 after tick t (e.g. learning-curve checkpoints).
     progress : bool
         Show a progress bar.
+
+    Examples
+    --------
+    >>> import sys; sys.path.insert(0, "tests/anticipation")
+    >>> from anticipation_data import synthetic_recording
+    >>> from flowahead.anticipation import FlowForecaster
+    >>> rec = synthetic_recording(n=300, delay=2)
+    >>> trace = run_stream(FlowForecaster(3, grid=rec.grid), rec, progress=False)
+    >>> trace.prediction.shape, bool(np.isnan(trace.prediction[-3:]).all())
+    ((300, 2, 3, 2), True)
     """
-    flow = _flow(recording)
-    _check_grid(forecaster, flow)
+    flow = recording_flow(recording, forecaster.spec.grid)
     horizon = forecaster.horizon
     naive = naive if naive is not None else NaiveForecaster(horizon, grid=forecaster.spec.grid)
-    anticipators = anticipators or {}
+    anticipators = dict(anticipators or {})
+    teach = learn if learn_anticipators is None else learn_anticipators
+    for a in anticipators.values():
+        a.reset()
     n = recording.n_frames
-    rows, cols = forecaster.spec.grid
     trace = StreamTrace(
         horizon,
-        np.full((n, rows, cols, 2), np.nan),
+        np.full((n, *forecaster.spec.grid, 2), np.nan),
         np.full(n, np.nan),
         np.full(n, np.nan),
         {name: np.zeros(n) for name in anticipators},
@@ -163,24 +193,30 @@ def run_stream(
         flow, recording.action, recording.velocity, recording.command
     )
     x_naive, y_naive = naive.pairs(flow, recording.action, recording.velocity, recording.command)
+    action, velocity, bump = recording.action, recording.velocity, recording.bump
     ticks = track(range(n), description, total=n) if progress else range(n)
     for t in ticks:
-        if learn and t >= horizon:  # score the pair completing now before it is learnt
+        if score and learn and t >= horizon:  # score the pair completing now before learning it
             s = t - horizon
             trace.loglik[s] = forecaster.log_likelihood(x_model[s], y_model[s])[0]
             trace.loglik_naive[s] = naive.log_likelihood(x_naive[s], y_naive[s])[0]
-        args = (flow[t], int(recording.action[t]), recording.velocity[t], recording.command[t])
+        args = (flow[t], int(action[t]), velocity[t], recording.command[t])
+        start = time.perf_counter()
         fc = forecaster.step(*args) if learn else forecaster.predict_one(*args)
-        if learn:
+        for name, a in anticipators.items():
+            if teach:
+                trace.signals[name][t] = a.update(flow[t], args[1], velocity[t], bool(bump[t]), fc)
+            else:
+                trace.signals[name][t] = a.signal(flow[t], args[1], velocity[t], fc)
+        trace.step_seconds += time.perf_counter() - start
+        if learn and score:  # the naive reference learns only where it scores
             naive.step(*args)
         if t + horizon < n:
             trace.prediction[t] = fc.mean
-        for name, anticipator in anticipators.items():
-            trace.signals[name][t] = anticipator.update(
-                fc.activations, fc.component_ids, bool(recording.bump[t])
-            )
         trace.n_components[t] = forecaster.n_components
-    if not learn and x_model.shape[0]:
+        if on_tick is not None:
+            on_tick(t + 1)
+    if score and not learn and x_model.shape[0]:
         trace.loglik[: n - horizon] = forecaster.log_likelihood(x_model, y_model)
         trace.loglik_naive[: n - horizon] = naive.log_likelihood(x_naive, y_naive)
     return trace
@@ -195,35 +231,80 @@ def _per_frame_epe(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.divide(total, count, out=np.full(count.shape, np.nan), where=count > 0)
 
 
-def score_trace(trace: StreamTrace, recording: Recording, start: int = 0) -> PredictionScores:
-    """Prediction metrics of a trace over ticks ``start`` .. N - T - 1."""
-    flow = _flow(recording)
-    horizon = trace.horizon
-    stop = recording.n_frames - horizon
-    if stop <= start:
-        raise ValueError(
-            f"recording too short to score: {recording.n_frames} frames, horizon {horizon}"
-        )
-    pred = trace.prediction[start:stop]
-    truth = flow[start + horizon : stop + horizon]
-    now = flow[start:stop]
-    err = _per_frame_epe(pred, truth)
-    err_naive = _per_frame_epe(now, truth)
-    a, a_naive = aepe(pred, truth), aepe(now, truth)
+def score_predictions(
+    prediction: np.ndarray,
+    now: np.ndarray,
+    truth: np.ndarray,
+    horizon: int,
+    loglik: np.ndarray,
+    loglik_naive: np.ndarray,
+    n_components: int,
+) -> PredictionScores:
+    """Prediction metrics of the forecasts ``prediction[i]`` of ``truth[i]`` (the flow T
+    ticks after ``now[i]``, which is the naive forecast), one row per scored tick."""
+    if prediction.shape[0] == 0:
+        raise DataError(f"nothing to score: no pair of frames {horizon} apart")
+    a, a_naive = aepe(prediction, truth), aepe(now, truth)
     return PredictionScores(
         horizon_frames=horizon,
         aepe=a,
         aepe_naive=a_naive,
         relative_reduction=relative_reduction(a, a_naive),
-        aae=aae(pred, truth),
+        aae=aae(prediction, truth),
         aae_naive=aae(now, truth),
-        log_likelihood_ratio=log_likelihood_ratio(
-            trace.loglik[start:stop], trace.loglik_naive[start:stop]
-        ),
-        n_components=int(trace.n_components[-1]) if trace.n_components.size else 0,
-        n_frames=int(stop - start),
-        errors=err,
-        errors_naive=err_naive,
+        log_likelihood_ratio=log_likelihood_ratio(loglik, loglik_naive),
+        median_log_likelihood_ratio=median_log_likelihood_ratio(loglik, loglik_naive),
+        n_components=int(n_components),
+        n_frames=int(prediction.shape[0]),
+        errors=_per_frame_epe(prediction, truth),
+        errors_naive=_per_frame_epe(now, truth),
+    )
+
+
+def score_trace(trace: StreamTrace, recording: Recording) -> PredictionScores:
+    """Prediction metrics of a trace over every tick with a future (0 .. N - T - 1)."""
+    flow = recording_flow(recording)
+    T = trace.horizon
+    stop = max(flow.shape[0] - T, 0)
+    return score_predictions(
+        trace.prediction[:stop],
+        flow[:stop],
+        flow[T : T + stop],
+        T,
+        trace.loglik[:stop],
+        trace.loglik_naive[:stop],
+        int(trace.n_components[-1]) if trace.n_components.size else 0,
+    )
+
+
+def held_out_scores(
+    model: StreamForecaster,
+    test: Recording,
+    naive: StreamForecaster,
+    *,
+    stride: int = 1,
+    loglik: bool = True,
+) -> PredictionScores:
+    """Scores of a learnt model on every ``stride``-th pair of ``test``, learning nothing.
+
+    Predictions are made for all pairs at once (the batch form of predict_one); without
+    ``loglik`` the likelihood ratios are NaN (faster, for error-only curves).
+    """
+    x, y = stream_pairs(model, test)
+    flow = recording_flow(test)
+    sel = np.arange(0, x.shape[0], stride)
+    ll = ll_naive = np.full(sel.size, np.nan)
+    if loglik:
+        xn, yn = stream_pairs(naive, test)
+        ll, ll_naive = model.log_likelihood(x[sel], y[sel]), naive.log_likelihood(xn[sel], yn[sel])
+    return score_predictions(
+        model.predict(x[sel]),
+        flow[sel],
+        flow[sel + model.horizon],
+        model.horizon,
+        ll,
+        ll_naive,
+        model.n_components,
     )
 
 
@@ -232,22 +313,50 @@ def learn_recordings(
     recordings: Iterable[Recording],
     *,
     naive: NaiveForecaster | None = None,
+    max_pairs: int | None = None,
 ) -> StreamForecaster:
-    """Learn every pair of each Recording, in order (pairs never span two recordings)."""
+    """Learn every pair of each Recording, in order (pairs never span two recordings).
+
+    ``max_pairs``: learn at most this many pairs per Recording, spread evenly over it (for
+    slow offline references such as EM).
+    """
     for rec in recordings:
-        flow = _flow(rec)
-        _check_grid(forecaster, flow)
         for model in (forecaster, naive):
-            if model is not None:
-                model.partial_fit(*model.pairs(flow, rec.action, rec.velocity, rec.command))
+            if model is None:
+                continue
+            X, Y = stream_pairs(model, rec)
+            if max_pairs is not None and len(X) > max_pairs:
+                keep = np.linspace(0, len(X) - 1, max_pairs).round().astype(int)
+                X, Y = X[keep], Y[keep]
+            model.partial_fit(X, Y)
     return forecaster
+
+
+def fit_and_score(
+    model: StreamForecaster,
+    train: Recording,
+    test: Recording,
+    naive: StreamForecaster,
+    *,
+    max_pairs: int | None = None,
+) -> tuple[PredictionScores, float]:
+    """Learn ``train``'s pairs, score on ``test``; returns (scores, seconds taken)."""
+    start = time.perf_counter()
+    learn_recordings(model, [train], max_pairs=max_pairs)
+    scores = held_out_scores(model, test, naive)
+    return scores, time.perf_counter() - start
+
+
+def learnt_naive(horizon: int, grid: Grid, train: Recording) -> NaiveForecaster:
+    """The naive reference with its predictive density fitted to ``train``'s changes."""
+    return learn_recordings(NaiveForecaster(horizon, grid=grid), [train])
 
 
 def prequential(
     forecaster: StreamForecaster,
     recording: Recording,
     *,
-    anticipators: dict[str, Anticipator] | None = None,
+    anticipators: Mapping[str, Anticipator] | None = None,
     progress: bool = True,
 ) -> tuple[PredictionScores, StreamTrace]:
     """Predict, then learn, along one Recording; scores over every tick."""
@@ -267,14 +376,14 @@ def held_out(
     train: Recording | Sequence[Recording],
     test: Recording,
     *,
-    anticipators: dict[str, Anticipator] | None = None,
+    anticipators: Mapping[str, Anticipator] | None = None,
     progress: bool = True,
 ) -> tuple[PredictionScores, StreamTrace, StreamTrace | None]:
     """Learn on ``train``, then predict ``test`` without learning.
 
-    With anticipators, the training runs are streamed tick by tick too (their collision
-    values are learnt from the training bumps); the training trace is returned so that an
-    alarm threshold can be chosen on it.
+    With anticipators, the training runs are streamed tick by tick (the anticipators learn
+    from their bumps) and the training trace is returned, so that an alarm threshold can be
+    chosen on it; on ``test`` they only signal.
 
     Returns
     -------
@@ -282,6 +391,7 @@ def held_out(
     """
     runs = [train] if isinstance(train, Recording) else list(train)
     naive = NaiveForecaster(forecaster.horizon, grid=forecaster.spec.grid)
+    learn_recordings(naive, runs)
     train_trace = None
     if anticipators:
         traces = [
@@ -291,6 +401,7 @@ def held_out(
                 learn=True,
                 anticipators=anticipators,
                 naive=naive,
+                score=False,
                 progress=progress,
                 description="learning",
             )
@@ -298,7 +409,7 @@ def held_out(
         ]
         train_trace = traces[0] if len(traces) == 1 else _concat(traces)
     else:
-        learn_recordings(forecaster, runs, naive=naive)
+        learn_recordings(forecaster, runs)
     trace = run_stream(
         forecaster,
         test,
@@ -319,72 +430,71 @@ def _concat(traces: list[StreamTrace]) -> StreamTrace:
         np.concatenate([t.loglik_naive for t in traces]),
         {k: np.concatenate([t.signals[k] for t in traces]) for k in traces[0].signals},
         np.concatenate([t.n_components for t in traces]),
+        sum(t.step_seconds for t in traces),
     )
 
 
-def learning_curve(
-    scores: PredictionScores, rate_hz: float, window_s: float = 30.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Relative reduction over consecutive windows of a prequential run.
+def collision_scores(
+    train_signals: Mapping[str, np.ndarray],
+    train_bump: np.ndarray,
+    test_signals: Mapping[str, np.ndarray],
+    test_bump: np.ndarray,
+    rate_hz: float,
+    *,
+    max_false_alarms_per_min: float = 1.0,
+) -> tuple[dict[str, dict[str, float]], str]:
+    """Held-out collision metrics of each anticipator, and the main one's name.
 
-    Returns
-    -------
-    (window end times in s, relative reduction per window)
+    Each threshold is the lowest keeping ``max_false_alarms_per_min`` on the learning run;
+    the main anticipator is the one whose learning-run signal has the highest PR-AUC (2 s),
+    the first listed on a tie or where none is defined (no bump while learning).
     """
-    w = max(1, int(round(window_s * rate_hz)))
-    ends, values = [], []
-    for start in range(0, scores.errors.size - w + 1, w):
-        e = scores.errors[start : start + w]
-        e0 = scores.errors_naive[start : start + w]
-        ok = np.isfinite(e) & np.isfinite(e0)
-        ends.append((start + w) / rate_hz)
-        values.append(relative_reduction(e[ok].mean(), e0[ok].mean()) if ok.any() else np.nan)
-    return np.array(ends), np.array(values)
-
-
-DEFAULT_SIZE_SCALES = (2.0, 1.0, 0.6, 0.4, 0.28, 0.2)
+    per: dict[str, dict[str, float]] = {}
+    for name, s in train_signals.items():
+        thr = choose_threshold(s, train_bump, rate_hz, max_false_alarms_per_min)
+        per[name] = collision_summary(test_signals[name], test_bump, rate_hz, thr)
+        per[name]["learn_pr_auc_2s"] = pr_auc(s, train_bump, rate_hz)
+    names = list(per)
+    aucs = [per[k]["learn_pr_auc_2s"] for k in names]
+    finite = [i for i, a in enumerate(aucs) if np.isfinite(a)]
+    main = names[max(finite, key=lambda i: (aucs[i], -i))] if finite else names[0]
+    return per, main
 
 
 def model_size_sweep(
     make: Callable[..., StreamForecaster],
-    train: Recording | Sequence[Recording],
+    train: Recording,
     test: Recording,
+    sizes: Sequence[Mapping[str, Any]],
     *,
-    scales: Sequence[float] = DEFAULT_SIZE_SCALES,
-    novelty_levels: Sequence[float] | None = None,
+    encodings: Sequence[str] = ("onehot", "none"),
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """Held-out scores with and without action across model sizes.
-
-    The model size is swept through the initial component width (``initial_std_scale``),
-    and, if given, the chi-square novelty level (paired with ``scales`` element-wise).
+    """Held-out scores across model sizes, with and without action.
 
     Parameters
     ----------
     make : callable
-        ``make(action_encoding=..., initial_std_scale=..., [novelty_level=...])`` returns a
-        fresh forecaster.
+        ``make(action_encoding=..., **size)`` returns a fresh forecaster.
+    sizes : sequence of mappings
+        The forecaster options of each size, e.g. ``[{"initial_std": 1.0}, ...]`` or
+        ``[{"initial_std_scale": 0.5, "novelty_level": 1e-2}]``.
 
     Returns
     -------
     list of dict
-        One row per size: {"initial_std_scale", "novelty_level", "with_action": metrics,
-        "without_action": metrics}.
+        One row per (size, encoding): the size's options, "action" (encoding != "none"),
+        "scores" (PredictionScores) and "seconds".
     """
-    levels = list(novelty_levels) if novelty_levels is not None else [None] * len(scales)
-    if len(levels) != len(scales):
-        raise ValueError("novelty_levels must pair element-wise with scales")
+    jobs = [(dict(size), enc) for size in sizes for enc in encodings]
+    naive = None
     rows = []
-    settings = list(zip(scales, levels, strict=True))
-    for scale, level in track(settings, "model sizes") if progress else settings:
-        row: dict[str, Any] = {"initial_std_scale": float(scale), "novelty_level": level}
-        for key, encoding in (("with_action", "onehot"), ("without_action", "none")):
-            kwargs: dict[str, Any] = {"action_encoding": encoding, "initial_std_scale": scale}
-            if level is not None:
-                kwargs["novelty_level"] = level
-            scores, _, _ = held_out(make(**kwargs), train, test, progress=False)
-            row[key] = scores.to_metrics()
-        rows.append(row)
+    for size, enc in track(jobs, "model-size sweep") if progress else jobs:
+        model = make(action_encoding=enc, **size)
+        if naive is None:
+            naive = learnt_naive(model.horizon, model.spec.grid, train)
+        scores, seconds = fit_and_score(model, train, test, naive)
+        rows.append({**size, "action": enc != "none", "scores": scores, "seconds": seconds})
     return rows
 
 
@@ -398,7 +508,7 @@ def evaluate_model(
     train: Recording,
     test: Recording,
     *,
-    anticipators: dict[str, Anticipator],
+    anticipators: Mapping[str, Anticipator],
     max_false_alarms_per_min: float = 1.0,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -407,55 +517,43 @@ def evaluate_model(
     * prediction with action: ``model`` on ``test``, without learning; without action: a
       fresh copy of its configuration with action_encoding "none", learnt on ``train``;
       naive reference learnt on ``train``.
-    * collision: the anticipators learn from ``train`` streamed through the (frozen) model,
-      the alarm threshold is the lowest keeping ``max_false_alarms_per_min`` on ``train``,
-      and the metrics are those of ``test`` (signals computed before each tick is learnt).
+    * collision: the anticipators learn from ``train`` streamed through the (frozen) model
+      and only signal on ``test``; thresholds and the main anticipator as in
+      :func:`collision_scores`.
 
     Returns
     -------
     dict
-        {"prediction": {...}, "collision": {...}} in the metrics.json layout; the first
-        anticipator is the "collision" section, every anticipator is under
-        collision["anticipators"][name].
+        {"prediction": {...}, "collision": {...}} in the metrics.json layout.
     """
-    rate = test.rate_hz
     without = clone_untrained(model, action_encoding="none")
-    naive = NaiveForecaster(model.horizon, grid=model.spec.grid)
-    learn_recordings(without, [train], naive=naive)
+    naive = learnt_naive(model.horizon, model.spec.grid, train)
+    learn_recordings(without, [train])
+    common = {"anticipators": anticipators, "naive": naive, "progress": progress}
     train_trace = run_stream(
         model,
         train,
         learn=False,
-        anticipators=anticipators,
-        naive=naive,
-        progress=progress,
+        learn_anticipators=True,
+        score=False,
         description="collision values",
+        **common,
     )
-    trace = run_stream(
-        model,
-        test,
-        learn=False,
-        anticipators=anticipators,
-        naive=naive,
-        progress=progress,
-        description="testing",
+    trace = run_stream(model, test, learn=False, description="testing", **common)
+    scores_without = held_out_scores(without, test, naive)
+    per, main = collision_scores(
+        train_trace.signals,
+        train.bump,
+        trace.signals,
+        test.bump,
+        test.rate_hz,
+        max_false_alarms_per_min=max_false_alarms_per_min,
     )
-    scores = score_trace(trace, test)
-    scores_without = score_trace(
-        run_stream(without, test, learn=False, naive=naive, progress=False), test
-    )
-    per = {}
-    for name in anticipators:
-        thr = choose_threshold(
-            train_trace.signals[name], train.bump, train.rate_hz, max_false_alarms_per_min
-        )
-        per[name] = collision_summary(trace.signals[name], test.bump, rate, thr)
-    first = next(iter(per.values()))
     return {
         "prediction": {
             "horizon_frames": model.horizon,
-            "with_action": scores.to_metrics(),
+            "with_action": score_trace(trace, test).to_metrics(),
             "without_action": scores_without.to_metrics(),
         },
-        "collision": {**first, "anticipator": next(iter(per)), "anticipators": per},
+        "collision": {**per[main], "main": main, "anticipators": per},
     }

@@ -1,20 +1,20 @@
-"""The demo's report: a self-contained report.html built from saved results.
+"""The report of a run: a self-contained report.html drawn from a saved RunResult.
 
-A run folder holds ``results.json`` (scalars, tables, settings) and ``results.npz`` (the
-arrays the figures need). :func:`build_report` turns them into PNG figures beside the
-report and into ``report.html``, with every figure also embedded as base64 so that the
-single file can be mailed or opened anywhere. ``flowahead report RUN_DIR`` calls it, so a
-report can be rebuilt (say, after a figure is improved) without recomputing anything.
+A run folder holds ``results.json`` (the RunResult and the figures' FigureData) and
+``results.npz`` (the arrays the figures need), written by the pipeline.
+:func:`build_report` turns them into PNG figures beside the report and into
+``report.html``, with every figure also embedded as base64 so that the single file can be
+mailed or opened anywhere. ``flowahead report RUN_DIR`` calls it, so a report can be
+rebuilt (say, after a figure is improved) without recomputing anything.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import json
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -22,73 +22,14 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from flowahead.errors import FlowaheadError
 from flowahead.evaluation import figures as F
-from flowahead.io.recording import atomic_path
+from flowahead.evaluation.figure_data import floor_vertical_flow
+from flowahead.evaluation.results import FigureData, RunResult, load_run
+from flowahead.files import atomic_path
 
-RESULTS_JSON = "results.json"
-RESULTS_NPZ = "results.npz"
 REPORT_HTML = "report.html"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 COLLISION_WINDOW_S = 60.0  # the collision figure shows the minute with the most bumps
-
-
-# ----------------------------------------------------------------------------- results I/O
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_ready(value.tolist())
-    if isinstance(value, np.generic):
-        return _json_ready(value.item())
-    if isinstance(value, float) and not np.isfinite(value):
-        return None  # JSON has no NaN; None reads as "not available"
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def write_results(
-    run_dir: str | os.PathLike[str], results: Mapping[str, Any], arrays: Mapping[str, np.ndarray]
-) -> None:
-    """Save what the report needs: ``results.json`` and ``results.npz``, atomically."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(run_dir / RESULTS_NPZ) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in arrays.items()})
-    with atomic_path(run_dir / RESULTS_JSON) as tmp:
-        tmp.write_text(json.dumps(_json_ready(results), indent=1))
-
-
-def load_results(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Read ``results.json`` and ``results.npz`` of a run folder.
-
-    Raises
-    ------
-    FlowaheadError
-        When the folder or either file is missing or unreadable.
-    """
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise FlowaheadError(f"run folder not found: {run_dir}")
-    for name in (RESULTS_JSON, RESULTS_NPZ):
-        if not (run_dir / name).is_file():
-            raise FlowaheadError(
-                f"{run_dir}: no {name}; run `flowahead demo --out {run_dir}` first"
-            )
-    try:
-        results = json.loads((run_dir / RESULTS_JSON).read_text())
-    except json.JSONDecodeError as exc:
-        raise FlowaheadError(f"{run_dir / RESULTS_JSON}: not valid JSON ({exc})") from None
-    try:
-        with np.load(run_dir / RESULTS_NPZ) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError) as exc:
-        raise FlowaheadError(f"{run_dir / RESULTS_NPZ}: unreadable ({exc})") from None
-    return results, arrays
 
 
 # ----------------------------------------------------------------------------- checking
@@ -141,98 +82,131 @@ class FigureSpec:
     filename: str
     heading: str
     caption: str
-    draw: Callable[[dict[str, Any], dict[str, np.ndarray]], Figure | None]
+    draw: Callable[[RunResult, FigureData, dict[str, np.ndarray]], Figure | None]
 
 
-def _cells(results: dict[str, Any], arrays: dict[str, np.ndarray]) -> np.ndarray:
+def _cells(arrays: dict[str, np.ndarray]) -> np.ndarray:
     return np.asarray(arrays["region_cells"], bool)
 
 
-def _fig_distribution(results, arrays):
-    return F.flow_distribution_figure(
-        arrays["flow_learn"], results["regions"], cells=_cells(results, arrays)
-    )
+def _fig_distribution(result, figs, arrays):
+    return F.flow_distribution_figure(arrays["flow_learn"], figs.regions, cells=_cells(arrays))
 
 
-def _fig_conditional(results, arrays):
+def _fig_conditional(result, figs, arrays):
     return F.conditional_change_figure(
         arrays["flow_learn"],
         arrays["action_learn"],
-        results["regions"],
-        horizons=results.get("conditional_horizons", (1, 2, 5, 10, 15)),
-        cells=_cells(results, arrays),
+        figs.regions,
+        horizons=figs.conditional_horizons,
+        cells=_cells(arrays),
     )
 
 
-def _fig_alignment(results, arrays):
+def _fig_alignment(result, figs, arrays):
     if "align_candidates" not in arrays:
         return None
-    align = results["metrics"]["alignment"]
+    a = result.alignment
     return F.alignment_figure(
         arrays["excerpt_time"],
         arrays["excerpt_floor_v"],
         arrays["excerpt_command_v"],
-        int(align["estimated_delay_frames"]),
+        int(a.best_frames),
         arrays["align_candidates"],
         arrays["align_loglik"],
-        rate_hz=float(results["rate_hz"]),
-        true_delay_frames=align.get("true_delay_frames"),
+        rate_hz=result.rate_hz,
+        true_delay_frames=a.true_frames,
     )
 
 
-def _fig_reduction(results, arrays):
-    return F.reduction_vs_components_figure(results["sweep"]) if results.get("sweep") else None
-
-
-def _fig_llr(results, arrays):
-    return F.likelihood_ratio_figure(results["sweep"]) if results.get("sweep") else None
-
-
-def _fig_collision(results, arrays):
-    if "signal" not in arrays:
+def sweep_curves(result: RunResult) -> dict[str, dict[str, list[Any]]] | None:
+    """Figures 4-5's points: each sweep size, then the main model, with and without action."""
+    if not result.sweep:
         return None
-    rows = int(results.get("floor_rows", 2))
+    curves = {}
+    for key, flag, main in (
+        ("with_action", True, result.with_action),
+        ("without_action", False, result.without_action),
+    ):
+        points = [
+            asdict(r.scores) | {"initial_std": r.initial_std}
+            for r in result.sweep
+            if r.action == flag
+        ]
+        points.append(asdict(main) | {"initial_std": None})  # the main model: default std
+        curves[key] = {
+            c: [p.get(c) if p.get(c) is not None else float("nan") for p in points]
+            for c in (
+                "initial_std",
+                "n_components",
+                "relative_reduction",
+                "log_likelihood_ratio",
+                "median_log_likelihood_ratio",
+            )
+        }
+    return curves
+
+
+def _fig_reduction(result, figs, arrays):
+    curves = sweep_curves(result)
+    return F.reduction_vs_components_figure(curves) if curves else None
+
+
+def _fig_llr(result, figs, arrays):
+    curves = sweep_curves(result)
+    return F.likelihood_ratio_figure(curves) if curves else None
+
+
+def _fig_collision(result, figs, arrays):
+    if not any(k.startswith("signal_") for k in arrays):
+        return None
     t = arrays["time_test"]
     bump = np.asarray(arrays["bump_test"], int)
-    w = F.busiest_window(np.diff(bump, prepend=0) > 0, int(COLLISION_WINDOW_S * results["rate_hz"]))
+    w = F.busiest_window(np.diff(bump, prepend=0) > 0, int(COLLISION_WINDOW_S * result.rate_hz))
     bumps = np.flatnonzero(np.diff(bump[w], prepend=0) > 0)
-    td, looming = arrays.get("signal_td"), arrays.get("signal_looming")
+    signal = {k[len("signal_") :]: v[w] for k, v in arrays.items() if k.startswith("signal_")}
     return F.collision_figure(
         t[w],
-        arrays["signal"][w],
+        signal.get("credit", np.full(len(t[w]), np.nan)),
         t[w][bumps],
-        F.floor_vertical_flow(arrays["flow_test"][w], rows),
-        F.floor_vertical_flow(arrays["predicted_test"][w], rows),
+        floor_vertical_flow(arrays["flow_test"][w], figs.floor_rows),
+        floor_vertical_flow(arrays["predicted_test"][w], figs.floor_rows),
         arrays["action_test"][w],
-        threshold=results.get("collision_threshold"),
-        horizon_frames=results["metrics"]["prediction"]["horizon_frames"],
-        signal_td=None if td is None else td[w],
-        signal_looming=None if looming is None else looming[w],
-        threshold_of=results.get("collision_main", "credit"),
+        threshold=result.main.threshold,
+        horizon_frames=result.horizon_frames,
+        signal_td=signal.get("td"),
+        signal_looming=signal.get("looming"),
+        threshold_of=result.main_anticipator,
     )
 
 
-def _fig_frames(results, arrays):
+def _fig_frames(result, figs, arrays):
     if "frame_images" not in arrays or len(arrays["frame_images"]) == 0:
         return None
     return F.frames_with_flow_figure(
         list(arrays["frame_images"]),
         arrays["frame_observed"],
         arrays["frame_predicted"],
-        results.get("frame_titles", [""] * len(arrays["frame_images"])),
+        figs.frame_titles or [""] * len(arrays["frame_images"]),
     )
 
 
-def _fig_learning(results, arrays):
-    curve = results.get("learning_curve")
-    return F.learning_curve_figure(curve) if curve else None
-
-
-def _fig_path(results, arrays):
-    if results.get("topdown_images") or "velocity_learn" not in arrays:
+def _fig_learning(result, figs, arrays):
+    c = result.learning_curve
+    if not c.minutes:
         return None
-    rate = float(results["rate_hz"])
-    xy = F.integrate_odometry(arrays["velocity_learn"], rate)
+    return F.learning_curve_figure(
+        {
+            "with_action": {"minutes": c.minutes, "relative_reduction": c.with_action},
+            "without_action": {"minutes": c.minutes, "relative_reduction": c.without_action},
+        }
+    )
+
+
+def _fig_path(result, figs, arrays):
+    if figs.topdown_images or "velocity_learn" not in arrays:
+        return None
+    xy = F.integrate_odometry(arrays["velocity_learn"], result.rate_hz)
     bumps = np.flatnonzero(np.diff(np.asarray(arrays["bump_learn"], int), prepend=0) > 0)
     return F.path_figure(xy, bumps, title="Path of the learning run, from wheel odometry")
 
@@ -429,18 +403,109 @@ def _figure_html(png: Path, heading: str, caption: str) -> str:
     )
 
 
+def settings_rows(result: RunResult) -> list[list[Any]]:
+    """The "what was run" table."""
+    s, main = result.settings, result.main
+    m = s.model
+    threshold = "n/a" if main.threshold is None else f"{main.threshold:.3g}"
+    return [
+        ["source", result.source],
+        ["learning minutes", round(result.n_frames_learn / result.rate_hz / 60, 2)],
+        ["held-out minutes", round(result.n_frames_test / result.rate_hz / 60, 2)],
+        ["frame rate (Hz)", result.rate_hz],
+        ["image size", f"{result.width}x{result.height}"],
+        ["flow", result.flow_method],
+        ["grid (rows x cols)", f"{s.grid.rows} x {s.grid.cols}"],
+        [
+            "horizon T (frames)",
+            f"{result.horizon_frames} = estimated delay + 1 (flow[t] spans (t-1, t], so an "
+            "action shows from delay + 1 on)"
+            if s.horizon is None
+            else f"{result.horizon_frames} (given)",
+        ],
+        ["forecaster", model_label(result)],
+        ["action encoding", m.action_encoding],
+        ["novelty level", m.novelty_level],
+        ["anticipators", ", ".join(s.anticipators)],
+        [
+            "alarm threshold",
+            f"{threshold} ({result.main_anticipator} anticipator, the one with the highest "
+            "PR-AUC on the learning run), the lowest with at most 1 false alarm/min on the "
+            "learning run",
+        ],
+        ["quick", s.quick],
+    ]
+
+
+def model_label(result: RunResult) -> str:
+    """What the main forecaster is, named honestly (the paper's is block / MAP / 90%)."""
+    m = result.settings.model
+    cov = "full covariance" if m.covariance == "full" else "block covariance (the paper's)"
+    mode = "GMR mean" if m.mode == "mean" else "MAP component (the paper's)"
+    return f"IGMM online, {cov}, {mode}, novelty {m.novelty_level:g}"
+
+
+def baseline_rows(result: RunResult) -> list[list[Any]]:
+    """The baselines table: naive, the online mixture with and without action, offline ones."""
+    label = model_label(result)
+    rows = [result.baselines[0]] if result.baselines else []
+    out = [
+        [
+            r.name,
+            r.action,
+            r.scores.aepe,
+            r.scores.relative_reduction,
+            r.scores.log_likelihood_ratio,
+            r.scores.n_components,
+            r.seconds,
+        ]
+        for r in rows
+    ]
+    for flag, p in ((True, result.with_action), (False, result.without_action)):
+        out.append(
+            [
+                label,
+                flag,
+                p.aepe,
+                p.relative_reduction,
+                p.log_likelihood_ratio,
+                p.n_components,
+                None,
+            ]
+        )
+    out += [
+        [
+            r.name,
+            r.action,
+            r.scores.aepe,
+            r.scores.relative_reduction,
+            r.scores.log_likelihood_ratio,
+            r.scores.n_components,
+            r.seconds,
+        ]
+        for r in result.baselines[1:]
+    ]
+    return out
+
+
 def render_html(
-    run_dir: Path, results: Mapping[str, Any], drawn: list[tuple[FigureSpec, Path]]
+    run_dir: Path, result: RunResult, figs: FigureData, drawn: list[tuple[FigureSpec, Path]]
 ) -> str:
     """The report page for a run folder whose figures are already written."""
-    metrics = results["metrics"]
+    metrics = result.metrics()
+    title = "flowahead: sensory anticipation of optical flow, reproduced"
+    subtitle = (
+        f"{result.source}; {result.n_frames_learn} learning frames, {result.n_frames_test} "
+        f"held-out frames at {result.rate_hz:g} Hz; flowahead {result.flowahead_version}; "
+        f"{result.created}"
+    )
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         "<meta name='viewport' content='width=device-width, initial-scale=1'>",
-        f"<title>{html.escape(results.get('title', 'flowahead report'))}</title>",
+        f"<title>{html.escape(title)}</title>",
         f"<style>{_CSS}</style></head><body>",
-        f"<h1>{html.escape(results.get('title', 'flowahead report'))}</h1>",
-        f"<p class='muted'>{html.escape(results.get('subtitle', ''))}</p>",
+        f"<h1>{html.escape(title)}</h1>",
+        f"<p class='muted'>{html.escape(subtitle)}</p>",
         "<p>A mobile robot learns online, from its own camera and actions, how the optical "
         "flow on a grid of image cells will change T frames ahead (an incremental Gaussian "
         "mixture over flow, action and wheel velocity), finds the delay between its commands "
@@ -455,10 +520,9 @@ def render_html(
     for verdict in ("agrees", "differs"):
         table = table.replace(f"<td>{verdict}</td>", f"<td class='{verdict}'>{verdict}</td>")
     parts.append(table)
-    if results.get("settings"):
-        parts.append("<h2>What was run</h2>")
-        parts.append(_table(["setting", "value"], [[k, v] for k, v in results["settings"].items()]))
-    if results.get("baselines"):
+    parts.append("<h2>What was run</h2>")
+    parts.append(_table(["setting", "value"], settings_rows(result)))
+    if result.baselines:
         parts.append("<h2>Baselines (held-out frames)</h2>")
         parts.append(
             "<p>The same features and horizon for every predictor; relative reduction is "
@@ -474,32 +538,21 @@ def render_html(
             "components",
             "learn+predict (s)",
         ]
-        rows = [
-            [
-                b["name"],
-                b.get("action"),
-                b.get("aepe"),
-                b.get("relative_reduction"),
-                b.get("log_likelihood_ratio"),
-                b.get("n_components"),
-                b.get("seconds"),
-            ]
-            for b in results["baselines"]
-        ]
+        rows = baseline_rows(result)
         parts.append(_table(header, rows))
     parts.append("<h2>Figures</h2>")
     for spec, png in drawn:
         parts.append(_figure_html(png, spec.heading, spec.caption))
-    for item in results.get("topdown_images", []):
+    for item in figs.topdown_images:
         if (run_dir / item["file"]).is_file():
             parts.append(
                 _figure_html(run_dir / item["file"], item["heading"], item.get("caption", ""))
             )
     parts.append("<h2>All metrics (metrics.json)</h2>")
     parts.append(_table(["section", "metric", "value"], _metrics_rows(metrics)))
-    if results.get("stages"):
+    if result.stages:
         parts.append("<h2>Stages</h2>")
-        rows = [[s["name"], s["seconds"], s["reused"]] for s in results["stages"]]
+        rows = [[st.name, st.seconds, st.reused] for st in result.stages]
         parts.append(_table(["stage", "seconds to build", "reused from cache"], rows))
     parts.append(
         "<p class='muted'>Files beside this report: <a href='metrics.json'>metrics.json</a>, "
@@ -515,21 +568,21 @@ def build_report(run_dir: str | os.PathLike[str]) -> Path:
     Raises
     ------
     FlowaheadError
-        When the folder lacks saved results (see :func:`load_results`).
+        When the folder lacks saved results (see :func:`~flowahead.evaluation.results.load_run`).
     """
     run_dir = Path(run_dir)
-    results, arrays = load_results(run_dir)
+    result, figs, arrays = load_run(run_dir)
     drawn: list[tuple[FigureSpec, Path]] = []
     for spec in FIGURES:
         try:
-            fig = spec.draw(results, arrays)
+            fig = spec.draw(result, figs, arrays)
         except KeyError:
             fig = None  # the run did not save what this figure needs (e.g. no camera frames)
         if fig is None:
             (run_dir / spec.filename).unlink(missing_ok=True)  # stale from an earlier build
             continue
         drawn.append((spec, F.save_figure(fig, run_dir / spec.filename)))
-    page = render_html(run_dir, results, drawn)
+    page = render_html(run_dir, result, figs, drawn)
     with atomic_path(run_dir / REPORT_HTML) as tmp:
         tmp.write_text(page, encoding="utf-8")
     return run_dir / REPORT_HTML

@@ -1,27 +1,27 @@
-"""Demo pipeline pieces: settings, the online flow hook, data import, choices for figures."""
+"""The pipeline: settings, the online flow hook, data import, choices for figures, and whole
+runs on imported recordings (with bumps, and without any)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from flowahead.errors import FlowaheadError
 from flowahead.evaluation.cache import StageCache
-from flowahead.evaluation.demo import (
-    DemoSettings,
-    OnlineFlow,
-    choose_excerpt,
-    choose_frames,
-    choose_regions,
-    data_stages,
-)
+from flowahead.evaluation.data import OnlineFlow, data_stages
+from flowahead.evaluation.figure_data import choose_excerpt, choose_frames, choose_regions
+from flowahead.evaluation.pipeline import run
+from flowahead.evaluation.results import RunResult, load_run
+from flowahead.evaluation.settings import RunSettings
+from flowahead.grid import Grid
 from flowahead.io import ACTION_COMMANDS, Recording, RecordingWriter
 
 
 def test_quick_settings_and_explicit_minutes():
-    quick = DemoSettings.resolve(quick=True)
+    quick = RunSettings.resolve(quick=True)
     assert (quick.minutes, quick.test_minutes, quick.quick) == (2.0, 1.0, True)
-    assert DemoSettings.resolve(quick=True, minutes=1.5).minutes == 1.5
-    assert DemoSettings.resolve().minutes == 10.0
+    assert RunSettings.resolve(quick=True, minutes=1.5).minutes == 1.5
+    assert RunSettings.resolve().minutes == 10.0
 
 
 @pytest.mark.parametrize(
@@ -34,8 +34,20 @@ def test_quick_settings_and_explicit_minutes():
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_message(kw, message):
-    with pytest.raises((ValueError, FileNotFoundError), match=message):
-        DemoSettings.resolve(**kw)
+    with pytest.raises(FlowaheadError, match=message):
+        RunSettings.resolve(**kw)
+
+
+def test_settings_round_trip_through_json_and_stay_typed(tmp_path):
+    s = RunSettings.resolve(recording=None, world_seed=4, grid="3x2", horizon=5)
+    back = RunSettings.from_dict(s.to_dict())
+    assert back == s and isinstance(back.grid, Grid) and back.grid == (2, 3)
+    src = tmp_path / "r.h5"
+    src.write_bytes(b"")
+    r = RunSettings.resolve(recording=src)
+    assert RunSettings.from_dict(r.to_dict()) == r and not r.simulated
+    with pytest.raises(FlowaheadError, match="unknown settings: colour"):
+        RunSettings.from_dict({**s.to_dict(), "colour": 1})
 
 
 def _texture(h: int, w: int, seed: int = 0) -> np.ndarray:
@@ -50,7 +62,7 @@ def _texture(h: int, w: int, seed: int = 0) -> np.ndarray:
 def test_online_flow_hook_measures_a_known_shift_and_keeps_frames():
     big = _texture(140, 200)
     K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
-    hook = OnlineFlow("dis", (4, 5), K, gt_every=2, frame_every=3)
+    hook = OnlineFlow("dis", Grid(4, 5), K, gt_every=2, frame_every=3)
     pose = np.eye(4)
     depth = np.full((120, 160), 2.0, np.float32)
     outs = []
@@ -71,7 +83,7 @@ def test_online_flow_hook_measures_a_known_shift_and_keeps_frames():
     assert hook.ms_per_frame > 0
 
 
-def _write_recording(path, n=900, rate=15.0, delay=6):
+def _write_recording(path, n=900, rate=15.0, delay=6, bumps=True):
     """A recording whose flow follows the command after a transport delay of ``delay``
     frames: flow[t] spans (t-1, t], so it shows the command of frame t - 1 - delay."""
     rng = np.random.default_rng(3)
@@ -102,7 +114,7 @@ def _write_recording(path, n=900, rate=15.0, delay=6):
                 action=action[i],
                 command=command[i],
                 velocity=command[i],
-                bump=(i % 300) in (290, 291),
+                bump=bumps and (i % 300) in (290, 291),
                 flow=flow[i],
                 image=np.full((48, 64, 3), i % 256, np.uint8),
             )
@@ -112,7 +124,7 @@ def _write_recording(path, n=900, rate=15.0, delay=6):
 def test_imported_recording_is_split_in_time_and_cached(tmp_path):
     src = tmp_path / "real.h5"
     flow, action = _write_recording(src)
-    s = DemoSettings.resolve(out=tmp_path / "run", recording=src, minutes=2.0)  # 2 + 3 min
+    s = RunSettings.resolve(recording=src, minutes=2.0)  # 2 + 3 min
     cache = StageCache(tmp_path / "run" / "cache")
     stages = []
     learn, test = data_stages(cache, s, stages)
@@ -182,17 +194,15 @@ def test_frames_chosen_cover_actions_and_precede_bumps(tmp_path):
 def test_whole_pipeline_on_an_imported_recording(tmp_path):
     """The --recording path end to end on a synthetic robot whose flow follows its commands
     6 frames late: the delay is found and the action helps prediction."""
-    from flowahead.evaluation.demo import run_demo
     from flowahead.evaluation.metrics_json import read_metrics
     from flowahead.evaluation.report import check_report
 
     src = tmp_path / "real.h5"
     _write_recording(src, n=1800)
-    s = DemoSettings.resolve(
-        quick=True, out=tmp_path / "run", recording=src, minutes=3.0, sweep_initial_std=(1.0,)
-    )
-    result = run_demo(s)
-    metrics = read_metrics(result.out / "metrics.json")
+    s = RunSettings.resolve(quick=True, recording=src, minutes=3.0, sweep_initial_std=(1.0,))
+    out = tmp_path / "run"
+    run(s, out, report=True)
+    metrics = read_metrics(out / "metrics.json")
     assert abs(metrics["alignment"]["estimated_delay_frames"] - 6) <= 1
     assert metrics["alignment"]["true_delay_frames"] is None  # real data: unknown
     wa, wo = (
@@ -200,8 +210,50 @@ def test_whole_pipeline_on_an_imported_recording(tmp_path):
     )
     assert wa > 0.3 and wa > wo
     assert metrics["flow"]["aepe_vs_ground_truth"] is None
-    assert check_report(result.report) == []
-    assert "Path of the learning run" in result.report.read_text()  # odometry, no room map
+    assert check_report(out / "report.html") == []
+    assert "Path of the learning run" in (out / "report.html").read_text()  # odometry
+
+
+def test_pipeline_on_a_recording_without_bumps_and_its_result_round_trips(tmp_path):
+    """A real robot without a bumper: the pipeline runs through (no collision event to score,
+    so recall and PR-AUC are unknown, not invented), and the saved RunResult reads back
+    equal to the one returned; metrics.json is the RunResult's view."""
+    from flowahead.evaluation.metrics_json import read_metrics
+
+    src = tmp_path / "nobump.h5"
+    _write_recording(src, n=900, bumps=False)
+    s = RunSettings.resolve(
+        recording=src,
+        minutes=2.0,
+        test_minutes=1.0,
+        max_delay_s=0.6,
+        sweep_initial_std=(),
+        baselines=False,
+        curve_points=2,
+    )
+    out = tmp_path / "run"
+    result = run(s, out)
+    assert (
+        isinstance(result, RunResult) and result.horizon_frames == result.alignment.best_frames + 1
+    )
+    for name, c in result.collision.items():
+        assert c.n_bumps == 0, name
+        assert c.recall_at_1s is None and c.pr_auc_2s is None and c.false_alarms_per_min == 0.0
+    assert result.main_anticipator == s.anticipators[0]  # no bump while learning: the first
+    back, figures, arrays = load_run(out)
+    assert back == result
+    assert read_metrics(out / "metrics.json") == read_metrics_from(result)
+    assert set(arrays) >= {f"signal_{k}" for k in s.anticipators}
+    assert figures.floor_rows == 2 and len(figures.conditional_horizons) == 5
+
+
+def read_metrics_from(result):
+    """metrics.json as written from a RunResult (NaN written as null)."""
+    import json
+
+    from flowahead.files import to_jsonable
+
+    return json.loads(json.dumps(to_jsonable(result.metrics())))
 
 
 def test_imported_recording_without_flow_gets_flow_from_its_images(tmp_path):
@@ -227,7 +279,7 @@ def test_imported_recording_without_flow_gets_flow_from_its_images(tmp_path):
                 bump=False,
                 image=big[6:54, i : i + 64],
             )  # slides left by 1 px/frame
-    s = DemoSettings.resolve(out=tmp_path / "run", recording=src, minutes=2.0, test_minutes=1.0)
+    s = RunSettings.resolve(recording=src, minutes=2.0, test_minutes=1.0)
     learn, test = data_stages(StageCache(tmp_path / "run" / "cache"), s, [])
     assert learn.rec.grid == (4, 5) and learn.rec.n_frames == 200
     np.testing.assert_allclose(np.nanmedian(learn.rec.flow[1:, ..., 0]), -1.0, atol=0.15)

@@ -1,0 +1,287 @@
+"""Typed, frozen settings of one pipeline run (:func:`flowahead.evaluation.pipeline.run`).
+
+A run is fully determined by a :class:`RunSettings`: where the data come from (a simulated
+world or a Recording), the run lengths, the flow grid and method, the horizon (or ``None``:
+estimated), the forecaster's settings, the anticipators, and the sizes of the model-size
+sweep. Settings are checked once, where they are made, and travel typed all the way down;
+``to_dict`` / ``from_dict`` give their JSON form (results.json, sweep cells).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES
+from flowahead.errors import InvalidParameterError, RecordingNotFoundError
+from flowahead.grid import DEFAULT_GRID, Grid
+
+ACTION_ENCODINGS = ("onehot", "command")
+COVARIANCES = ("full", "block")
+MODES = ("mean", "map")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise InvalidParameterError(f"{name} must be a positive number, got {value!r}")
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise InvalidParameterError(f"unknown {name} {value!r}; choose from {', '.join(choices)}")
+
+
+@dataclass(frozen=True)
+class SimulatedWorld:
+    """A room of the built-in MuJoCo simulator (15 Hz, 320x240, 0.4 s: the paper's robot).
+
+    ``gt_every``: ground-truth flow every this many frames (it costs twice the estimator).
+    """
+
+    world_seed: int = 0
+    rate_hz: float = 15.0
+    width: int = 320
+    height: int = 240
+    actuation_delay_s: float = 0.4
+    gt_every: int = 3
+
+    def validate(self) -> None:
+        if not (isinstance(self.world_seed, int) and self.world_seed >= 0):
+            raise InvalidParameterError(
+                f"world seed must be a non-negative integer, got {self.world_seed}"
+            )
+        _positive("rate_hz", self.rate_hz)
+        if self.actuation_delay_s < 0:
+            raise InvalidParameterError(
+                f"actuation delay must be at least 0 s, got {self.actuation_delay_s}"
+            )
+        for name in ("width", "height", "gt_every"):
+            if int(getattr(self, name)) < 1:
+                raise InvalidParameterError(f"{name} must be at least 1")
+
+    def describe(self) -> str:
+        return f"simulated room, world seed {self.world_seed}"
+
+
+@dataclass(frozen=True)
+class RecordingSource:
+    """A Recording (real or imported), split in time into learning and held-out parts."""
+
+    path: Path
+
+    def validate(self) -> None:
+        if not Path(self.path).is_file():
+            raise RecordingNotFoundError(f"recording not found: {self.path}")
+
+    def describe(self) -> str:
+        return f"imported recording {self.path}"
+
+
+Source = SimulatedWorld | RecordingSource
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """The forecaster "with action" (its twin without action differs only in that).
+
+    ``size_scale`` multiplies the data-chosen initial width of new components (the model
+    size knob); ``novelty_level`` is the chi-square novelty test's beta.
+    """
+
+    action_encoding: str = "onehot"
+    covariance: str = "full"
+    mode: str = "mean"
+    novelty_level: float = 1e-3
+    size_scale: float = 1.0
+
+    def validate(self) -> None:
+        _choice("action encoding", self.action_encoding, ACTION_ENCODINGS)
+        _choice("covariance", self.covariance, COVARIANCES)
+        _choice("mode", self.mode, MODES)
+        if not 0.0 < self.novelty_level < 1.0:
+            raise InvalidParameterError(
+                f"novelty level must lie in (0, 1), got {self.novelty_level}"
+            )
+        _positive("size scale", self.size_scale)
+
+    def forecaster_options(self, *, with_action: bool = True) -> dict[str, Any]:
+        """FlowForecaster keyword arguments (action_encoding "none" without action)."""
+        return {
+            "action_encoding": self.action_encoding if with_action else "none",
+            "covariance": self.covariance,
+            "mode": self.mode,
+            "novelty_level": self.novelty_level,
+            "initial_std_scale": self.size_scale,
+        }
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything that determines a pipeline run.
+
+    Attributes
+    ----------
+    source : SimulatedWorld or RecordingSource
+        Where the data come from.
+    minutes, test_minutes : float
+        Learning and held-out minutes (simulated; for a Recording, the split's shares).
+    grid : Grid
+        Flow grid.
+    flow_method : str
+        Flow estimator for the grid flow.
+    horizon : int or None
+        T in frames; None: the estimated delay + 1 (flow[t] spans (t-1, t]).
+    max_delay_s : float
+        Largest candidate delay of the alignment.
+    align_minutes : float
+        Prefix of the learning run used for alignment (one model per candidate). The
+        default takes the whole 10-minute run: on 4-minute prefixes the likelihood had a
+        second peak at the largest candidate (world 1: 12 frames against the true 6),
+        which the whole run resolves (worlds 0 and 1: true delay, margin ~900-1000 nats).
+    model : ModelSettings
+        The forecaster.
+    anticipators : tuple of str
+        Collision anticipators to run (anticipation.anticipator.ANTICIPATOR_NAMES); the
+        main one is chosen among them on the learning run.
+    sweep_initial_std : tuple of float
+        Initial std of new components (scaled units) of the model-size sweep: it sets the
+        model size far more than the novelty level does (about 40 to 250 components on
+        the default run); empty: no sweep.
+    baselines : bool
+        Fit the offline references (ridge, batch Gaussian mixture).
+    curve_points : int
+        Learning-curve checkpoints.
+    batch_pairs : int
+        Most pairs the offline batch mixture is fitted on (EM is slow).
+    frame_every : int
+        Held-out camera frames kept for the report every this many frames.
+    quick : bool
+        Made by ``resolve(quick=True)``.
+
+    Examples
+    --------
+    >>> s = RunSettings.resolve(quick=True, world_seed=3)
+    >>> s.minutes, s.source.world_seed, s.grid
+    (2.0, 3, Grid(rows=4, cols=5))
+    >>> RunSettings.from_dict(s.to_dict()) == s
+    True
+    """
+
+    source: Source = field(default_factory=SimulatedWorld)
+    minutes: float = 10.0
+    test_minutes: float = 3.0
+    grid: Grid = DEFAULT_GRID
+    flow_method: str = "dis"
+    horizon: int | None = None
+    max_delay_s: float = 0.8
+    align_minutes: float = 10.0
+    model: ModelSettings = field(default_factory=ModelSettings)
+    anticipators: tuple[str, ...] = ANTICIPATOR_NAMES
+    sweep_initial_std: tuple[float, ...] = (1.0, 0.5, 0.25)
+    baselines: bool = True
+    curve_points: int = 6
+    batch_pairs: int = 1500
+    frame_every: int = 10
+    quick: bool = False
+
+    @classmethod
+    def resolve(
+        cls,
+        *,
+        quick: bool = False,
+        minutes: float | None = None,
+        recording: Path | None = None,
+        world_seed: int | None = None,
+        grid: Grid | str | tuple[int, int] | None = None,
+        **kw: Any,
+    ) -> RunSettings:
+        """Settings for a default or ``--quick`` run; explicit values (not None) win.
+
+        Quick: 2 learning minutes, 1 held-out minute, alignment on the whole learning run,
+        three sweep sizes and four learning-curve points (CI's end-to-end run).
+        """
+        given = {k: v for k, v in kw.items() if v is not None}
+        if recording is not None:
+            given["source"] = RecordingSource(Path(recording))
+        elif world_seed is not None:
+            given["source"] = SimulatedWorld(world_seed=int(world_seed))
+        if grid is not None:
+            given["grid"] = Grid.of(grid)
+        base = cls(**given)
+        if quick:
+            base = replace(
+                base,
+                quick=True,
+                minutes=2.0,
+                test_minutes=1.0,
+                align_minutes=2.0,
+                sweep_initial_std=(1.0, 0.5, 0.3),
+                curve_points=4,
+                batch_pairs=600,
+            )
+        if minutes is not None:
+            base = replace(base, minutes=float(minutes))
+        base.validate()
+        return base
+
+    def validate(self) -> None:
+        """Refuse impossible settings with one clear message (InvalidParameterError)."""
+        from flowahead.vision.estimators import METHODS
+
+        _positive("minutes", self.minutes)
+        _positive("test minutes", self.test_minutes)
+        _positive("max delay (s)", self.max_delay_s)
+        _positive("alignment minutes", self.align_minutes)
+        _choice("flow method", self.flow_method, METHODS)
+        if self.horizon is not None and not (isinstance(self.horizon, int) and self.horizon >= 1):
+            raise InvalidParameterError(f"horizon must be a positive integer, got {self.horizon}")
+        if not self.anticipators:
+            raise InvalidParameterError("at least one anticipator is needed")
+        for name in self.anticipators:
+            _choice("anticipator", name, ANTICIPATOR_NAMES)
+        for std in self.sweep_initial_std:
+            _positive("sweep initial std", std)
+        if self.curve_points < 1 or self.batch_pairs < 10 or self.frame_every < 1:
+            raise InvalidParameterError(
+                "curve points, batch pairs and frame_every must be positive"
+            )
+        Grid.of(self.grid)
+        self.model.validate()
+        self.source.validate()
+
+    @property
+    def simulated(self) -> bool:
+        """Whether the data are simulated (else a Recording)."""
+        return isinstance(self.source, SimulatedWorld)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form; :meth:`from_dict` inverts it."""
+        d = asdict(self)
+        d["grid"] = list(self.grid)
+        d["source"] = {"kind": "simulated" if self.simulated else "recording", **d["source"]}
+        if not self.simulated:
+            d["source"]["path"] = str(self.source.path)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunSettings:
+        """Settings from their JSON form (unknown keys are refused)."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise InvalidParameterError(f"unknown settings: {', '.join(sorted(unknown))}")
+        d = dict(d)
+        src = dict(d.pop("source", {"kind": "simulated"}))
+        kind = src.pop("kind", "simulated")
+        source: Source = (
+            SimulatedWorld(**src) if kind == "simulated" else RecordingSource(Path(src["path"]))
+        )
+        model = ModelSettings(**d.pop("model", {}))
+        for name in ("anticipators", "sweep_initial_std"):
+            if name in d:
+                d[name] = tuple(d[name])
+        if "grid" in d:
+            d["grid"] = Grid.of(d["grid"])
+        return cls(source=source, model=model, **d)
