@@ -9,6 +9,7 @@ import pytest
 from flowahead.errors import FlowaheadError
 from flowahead.evaluation.cache import StageCache
 from flowahead.evaluation.data import OnlineFlow, data_stages
+from flowahead.evaluation.example_data import example_recording
 from flowahead.evaluation.figure_data import choose_excerpt, choose_frames, choose_regions
 from flowahead.evaluation.pipeline import run
 from flowahead.evaluation.results import RunResult, load_run
@@ -83,42 +84,10 @@ def test_online_flow_hook_measures_a_known_shift_and_keeps_frames():
     assert hook.ms_per_frame > 0
 
 
-def _write_recording(path, n=900, rate=15.0, delay=6, bumps=True):
-    """A recording whose flow follows the command after a transport delay of ``delay``
-    frames: flow[t] spans (t-1, t], so it shows the command of frame t - 1 - delay."""
-    rng = np.random.default_rng(3)
-    action = np.repeat(rng.choice([0, 1, 3], n // 45 + 1), 45)[:n].astype(np.int8)
-    command = ACTION_COMMANDS[action]
-    lag = delay + 1
-    effective = np.concatenate([np.zeros(lag), command[:-lag, 0]])
-    turn = np.concatenate([np.zeros(lag), command[:-lag, 1]])
-    flow = np.zeros((n, 4, 5, 2), np.float32)
-    flow[..., 1] = (effective * 8)[:, None, None] + rng.normal(0, 0.05, (n, 4, 5))
-    flow[..., 0] = (turn * 5)[:, None, None] + rng.normal(0, 0.05, (n, 4, 5))
-    flow[0] = np.nan
-    attrs = {
-        "rate_hz": rate,
-        "width": 64,
-        "height": 48,
-        "fx": 50.0,
-        "fy": 50.0,
-        "cx": 31.5,
-        "cy": 23.5,
-        "grid": np.array([4, 5]),
-        "flow_method": "dis",
-    }
-    with RecordingWriter(path, attrs, streams=("flow", "image")) as w:
-        for i in range(n):
-            w.append(
-                time=i / rate,
-                action=action[i],
-                command=command[i],
-                velocity=command[i],
-                bump=bumps and (i % 300) in (290, 291),
-                flow=flow[i],
-                image=np.full((48, 64, 3), i % 256, np.uint8),
-            )
-    return flow, action
+def _write_recording(path, **kw):
+    """The example robot (flow follows its commands 6 frames late); its flow and actions."""
+    rec = Recording.load(example_recording(path, **kw))
+    return rec.flow, rec.action
 
 
 def test_imported_recording_is_split_in_time_and_cached(tmp_path):

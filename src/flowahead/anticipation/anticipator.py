@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 class StreamSpec:
     """What an anticipator may need to know of a stream: rate, grid, image size, camera.
 
-    >>> spec = StreamSpec.of(15.0, (4, 5), 320, 240)
+    >>> spec = StreamSpec.of(15.0, Grid(4, 5), 320, 240)
     >>> spec.grid, spec.camera.cx
     (Grid(rows=4, cols=5), 159.5)
     """
@@ -133,7 +133,7 @@ def needs_forecast(forecast: Forecast | None, who: str) -> Forecast:
 def make_anticipator(name: str, spec: StreamSpec, **options: Any) -> Anticipator:
     """The anticipator registered as ``name`` (:data:`ANTICIPATORS`), for a stream.
 
-    >>> a = make_anticipator("credit", StreamSpec.of(15.0, (4, 5), 320, 240))
+    >>> a = make_anticipator("credit", StreamSpec.of(15.0, Grid(4, 5), 320, 240))
     >>> type(a).__name__, a.window_frames
     ('CollisionAnticipator', 30)
     """

@@ -24,6 +24,8 @@ from sklearn.mixture import GaussianMixture
 
 from flowahead.anticipation.forecaster import MixturePrediction, check_mixture_options
 from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
+from flowahead.errors import InvalidParameterError
+from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
 
 _RIDGE_EPS = 1e-6  # relative diagonal loading of fitted covariances
@@ -57,7 +59,7 @@ class NaiveForecaster(StreamForecaster):
         self,
         horizon: int,
         *,
-        grid: tuple[int, int] = (4, 5),
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         action_encoding: str = "none",
         use_velocity: bool = False,
         target: str = "delta",
@@ -151,14 +153,14 @@ class RidgeForecaster(_OfflineForecaster):
         horizon: int,
         *,
         alpha: float = 1.0,
-        grid: tuple[int, int] = (4, 5),
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         action_encoding: str = "onehot",
         use_velocity: bool = True,
         target: str = "delta",
         warmup: int = DEFAULT_WARMUP,
     ) -> None:
         if not alpha > 0:
-            raise ValueError(f"alpha must be positive, got {alpha}")
+            raise InvalidParameterError(f"alpha must be positive, got {alpha}")
         super().__init__(
             horizon,
             grid=grid,
@@ -232,14 +234,16 @@ class BatchGMMForecaster(MixturePrediction, _OfflineForecaster):
         mass_threshold: float | None = None,
         reg_covar: float = 1e-3,
         random_state: int = 0,
-        grid: tuple[int, int] = (4, 5),
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         action_encoding: str = "onehot",
         use_velocity: bool = True,
         target: str = "delta",
         warmup: int = DEFAULT_WARMUP,
     ) -> None:
         if int(n_components) != n_components or n_components < 1:
-            raise ValueError(f"n_components must be a positive integer, got {n_components}")
+            raise InvalidParameterError(
+                f"n_components must be a positive integer, got {n_components}"
+            )
         check_mixture_options(covariance, mode, mass_threshold)
         super().__init__(
             horizon,

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from flowahead.errors import DataError, InvalidParameterError
+from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.io.actions import ACTION_COMMANDS, ACTION_NAMES, ANGULAR_SPEED, LINEAR_SPEED
 
 ACTION_ENCODINGS = ("onehot", "command", "none")
@@ -47,7 +48,7 @@ class FeatureSpec:
         Y = OF_t - OF_{t-T} or Y = OF_t.
     """
 
-    grid: tuple[int, int] = (4, 5)
+    grid: Grid = DEFAULT_GRID
     action_encoding: str = "onehot"
     use_velocity: bool = True
     target: str = "delta"
@@ -59,10 +60,7 @@ class FeatureSpec:
             )
         if self.target not in TARGETS:
             raise InvalidParameterError(f"target must be one of {TARGETS}, got {self.target!r}")
-        rows, cols = (int(g) for g in self.grid)
-        if rows < 1 or cols < 1:
-            raise InvalidParameterError(f"grid must be two positive integers, got {self.grid}")
-        object.__setattr__(self, "grid", (rows, cols))
+        object.__setattr__(self, "grid", Grid.of(self.grid))
 
     @property
     def n_flow(self) -> int:

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
+from flowahead.errors import InvalidParameterError
+from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
 
 _MIN_INITIAL_STD = 0.25
@@ -37,11 +39,11 @@ def scott_initial_std(zs: np.ndarray) -> np.ndarray:
 def check_mixture_options(covariance: str, mode: str, mass_threshold: float | None) -> None:
     """Refuse covariance, mode or mass_threshold values the mixture forecasters do not know."""
     if covariance not in ("block", "full"):
-        raise ValueError(f"covariance must be 'block' or 'full', got {covariance!r}")
+        raise InvalidParameterError(f"covariance must be 'block' or 'full', got {covariance!r}")
     if mode not in ("map", "mean"):
-        raise ValueError(f"mode must be 'map' or 'mean', got {mode!r}")
+        raise InvalidParameterError(f"mode must be 'map' or 'mean', got {mode!r}")
     if mass_threshold is not None and not 0.0 < mass_threshold <= 1.0:
-        raise ValueError(f"mass_threshold must be in (0, 1], got {mass_threshold}")
+        raise InvalidParameterError(f"mass_threshold must be in (0, 1], got {mass_threshold}")
 
 
 class MixturePrediction:
@@ -129,7 +131,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         self,
         horizon: int,
         *,
-        grid: tuple[int, int] = (4, 5),
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         action_encoding: str = "onehot",
         use_velocity: bool = True,
         target: str = "delta",
@@ -160,7 +162,9 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         self.novelty_level = float(novelty_level)
         self.initial_std = initial_std
         if not initial_std_scale > 0:
-            raise ValueError(f"initial_std_scale must be positive, got {initial_std_scale}")
+            raise InvalidParameterError(
+                f"initial_std_scale must be positive, got {initial_std_scale}"
+            )
         self.initial_std_scale = float(initial_std_scale)
         self.v_min, self.sp_min = v_min, sp_min
         self.max_components = max_components

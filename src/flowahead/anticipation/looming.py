@@ -244,7 +244,7 @@ class LoomingAnticipator(Anticipator):
 
     Examples
     --------
-    >>> spec = StreamSpec.of(15.0, (4, 5), 320, 240)
+    >>> spec = StreamSpec.of(15.0, Grid(4, 5), 320, 240)
     >>> looming = LoomingAnticipator.for_stream(spec, use_forecast=False)
     >>> flow = np.zeros((4, 5, 2))
     >>> [looming.update(flow, 1, np.array([0.3, 0.0]), bump=False) for _ in range(2)]

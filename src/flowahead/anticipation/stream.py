@@ -37,8 +37,9 @@ from flowahead.anticipation.features import (
     horizon_pairs,
 )
 from flowahead.anticipation.forecast import Forecast, PredictiveMixture
-from flowahead.errors import FlowaheadError
+from flowahead.errors import DataError, FlowaheadError, InputNotFoundError, InvalidParameterError
 from flowahead.files import atomic_path
+from flowahead.grid import DEFAULT_GRID, Grid
 
 DEFAULT_WARMUP = 150  # pairs (10 s at 15 Hz) before the scaling is fixed
 _FORMAT = 2  # 2: the model's arrays directly under "model/"; 1: a mixture nested as bytes
@@ -65,16 +66,18 @@ class StreamForecaster:
         self,
         horizon: int,
         *,
-        grid: tuple[int, int] = (4, 5),
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
         action_encoding: str = "onehot",
         use_velocity: bool = True,
         target: str = "delta",
         warmup: int = DEFAULT_WARMUP,
     ) -> None:
         if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be a positive number of frames, got {horizon}")
+            raise InvalidParameterError(
+                f"horizon must be a positive number of frames, got {horizon}"
+            )
         if int(warmup) != warmup or warmup < 1:
-            raise ValueError(f"warmup must be a positive number of pairs, got {warmup}")
+            raise InvalidParameterError(f"warmup must be a positive number of pairs, got {warmup}")
         self.horizon = int(horizon)
         self.warmup = int(warmup)
         self.spec = FeatureSpec(tuple(grid), action_encoding, use_velocity, target)
@@ -164,7 +167,7 @@ class StreamForecaster:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
         Y = np.atleast_2d(np.asarray(Y, dtype=np.float64))
         if X.shape != (Y.shape[0], self.spec.input_dim) or Y.shape[1] != self.spec.output_dim:
-            raise ValueError(
+            raise DataError(
                 f"pairs must be X (n, {self.spec.input_dim}) and Y (n, {self.spec.output_dim}), "
                 f"got {X.shape} and {Y.shape}"
             )
@@ -338,7 +341,7 @@ class StreamForecaster:
         """Read a forecaster written by save(); learning resumes exactly where it stopped."""
         path = Path(path)
         if not path.exists():
-            raise FileNotFoundError(f"model not found: {path}")
+            raise InputNotFoundError(f"model not found: {path}")
         try:
             with np.load(path, allow_pickle=False) as npz:
                 data = {k: npz[k] for k in npz.files}

@@ -35,7 +35,7 @@ def plot_alignment(estimate, path: Path) -> Path:
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib.pyplot as plt
 
-    from flowahead.io.recording import atomic_path
+    from flowahead.files import atomic_path
 
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
     ll = estimate.log_likelihood - estimate.log_likelihood.max()
@@ -75,6 +75,45 @@ def _split(rec, test_minutes: float):
         )
     cut = rec.n_frames - n_test
     return rec.slice(0, cut), rec.slice(cut, rec.n_frames)
+
+
+PREDICTION_COLUMNS = {
+    "AEPE": "aepe",
+    "AEPE naive": "aepe_naive",
+    "reduction": "relative_reduction",
+    "log-lik ratio": "log_likelihood_ratio",
+    "components": "n_components",
+}
+COLLISION_COLUMNS = {
+    "bumps": "n_bumps",
+    "recall@1s": "recall_at_1s",
+    "median lead s": "median_lead_s",
+    "false alarms/min": "false_alarms_per_min",
+    "PR-AUC 2s": "pr_auc_2s",
+    "Brier": "brier",
+}
+
+
+def _table(title: str, first: str, columns: dict[str, str], rows: dict[str, dict]) -> Table:
+    """A rich table: one row per named entry, one column per metric key."""
+    table = Table(title=title)
+    for col in (first, *columns):
+        table.add_column(col, justify="right")
+    for name, m in rows.items():
+        table.add_row(name, *(_fmt(m.get(k)) for k in columns.values()))
+    return table
+
+
+def _prediction_table(prediction: dict) -> Table:
+    rows = {k.replace("_", " "): prediction[k] for k in ("with_action", "without_action")}
+    title = f"prediction, T = {prediction['horizon_frames']} frames (held out)"
+    return _table(title, "model", PREDICTION_COLUMNS, rows)
+
+
+def _collision_table(anticipators: dict) -> Table:
+    return _table(
+        "collision anticipation (held out)", "anticipator", COLLISION_COLUMNS, anticipators
+    )
 
 
 def register(app: typer.Typer) -> None:
@@ -140,6 +179,7 @@ def register(app: typer.Typer) -> None:
 
         def make(steps: int):
             return make_forecaster(settings, steps)
+
         if horizon == "auto":
             est = _align(train, max_delay_s, "flow", progress=True)
             steps = est.horizon_frames
@@ -223,52 +263,8 @@ def register(app: typer.Typer) -> None:
         )
         metrics["alignment"] = est.to_metrics()
         write_metrics(out, metrics)
-        pred = Table(title=f"prediction, T = {fc.horizon} frames (held out)")
-        for col in ("model", "AEPE", "AEPE naive", "reduction", "log-lik ratio", "components"):
-            pred.add_column(col, justify="right")
-        for key in ("with_action", "without_action"):
-            m = metrics["prediction"][key]
-            pred.add_row(
-                key.replace("_", " "),
-                *(
-                    _fmt(m[k])
-                    for k in (
-                        "aepe",
-                        "aepe_naive",
-                        "relative_reduction",
-                        "log_likelihood_ratio",
-                        "n_components",
-                    )
-                ),
-            )
-        _console.print(pred)
-        col = Table(title="collision anticipation (held out)")
-        for c in (
-            "anticipator",
-            "bumps",
-            "recall@1s",
-            "median lead s",
-            "false alarms/min",
-            "PR-AUC 2s",
-            "Brier",
-        ):
-            col.add_column(c, justify="right")
-        for name, m in metrics["collision"]["anticipators"].items():
-            col.add_row(
-                name,
-                *(
-                    _fmt(m[k])
-                    for k in (
-                        "n_bumps",
-                        "recall_at_1s",
-                        "median_lead_s",
-                        "false_alarms_per_min",
-                        "pr_auc_2s",
-                        "brier",
-                    )
-                ),
-            )
-        _console.print(col)
+        _console.print(_prediction_table(metrics["prediction"]))
+        _console.print(_collision_table(metrics["collision"]["anticipators"]))
         true = est.true_frames
         _console.print(
             f"alignment: estimated delay {est.best_frames} frames"

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.errors import RecordingError
+from flowahead.errors import DataError, InvalidParameterError, RecordingError
+from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.io.recording import Recording, add_streams
 from flowahead.progress import track
 from flowahead.vision import (
-    DEFAULT_GRID,
     FlowEstimator,
     GridFlowExtractor,
     flow_errors,
@@ -27,7 +27,7 @@ from flowahead.vision.frames import read_frame
 def extract_flow(
     rec_path: str | os.PathLike[str],
     method: str | FlowEstimator = "dis",
-    grid: tuple[int, int] = DEFAULT_GRID,
+    grid: Grid | tuple[int, int] = DEFAULT_GRID,
     out: str | os.PathLike[str] | None = None,
     progress: bool = True,
     **options: Any,
@@ -120,11 +120,13 @@ def flow_for_image_pair(
         ``ms`` (estimation time) and, with ``truth``, the Middlebury errors.
     """
     if out is None and truth is None:
-        raise ValueError("nothing to do: give --out F.flo to write the flow and/or --truth GT.flo")
+        raise InvalidParameterError(
+            "nothing to do: give --out F.flo to write the flow and/or --truth GT.flo"
+        )
     prev, curr = read_frame(frame1), read_frame(frame2)
     gt = read_flo(truth) if truth is not None else None
     if gt is not None and gt.shape[:2] != prev.shape:
-        raise ValueError(
+        raise DataError(
             f"{truth}: ground truth is {gt.shape[1]}x{gt.shape[0]}, "
             f"frames are {prev.shape[1]}x{prev.shape[0]}"
         )

@@ -20,16 +20,13 @@ all five); a section that is present must hold all its keys. Values are numbers,
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from flowahead.errors import FlowaheadError
-from flowahead.io.recording import atomic_path
+from flowahead.errors import FlowaheadError, InputNotFoundError
+from flowahead.files import atomic_path, to_jsonable
 
 PREDICTION_KEYS = (
     "aepe",
@@ -50,24 +47,6 @@ _NESTED = {("prediction", "with_action"), ("prediction", "without_action")}
 
 class MetricsError(FlowaheadError, ValueError):
     """A metrics mapping does not follow the metrics.json contract."""
-
-
-def to_jsonable(value: Any) -> Any:
-    """Plain JSON values: numpy scalars/arrays to Python, NaN and inf to None."""
-    if isinstance(value, Mapping):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        items = value.tolist() if isinstance(value, np.ndarray) else value
-        return [to_jsonable(v) for v in items]
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(float(value)) else None
-    if value is None or isinstance(value, str):
-        return value
-    raise MetricsError(f"metrics: value of type {type(value).__name__} is not JSON")
 
 
 def _check_number(where: str, value: Any) -> None:
@@ -133,7 +112,7 @@ def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and validate a metrics.json."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"metrics file not found: {path}")
+        raise InputNotFoundError(f"metrics file not found: {path}")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:

@@ -46,10 +46,24 @@ def run(settings: RunSettings, out: str | Path, *, report: bool = False) -> RunR
 
     Examples
     --------
-    >>> from flowahead.evaluation.pipeline import run                    # doctest: +SKIP
-    >>> result = run(RunSettings.resolve(quick=True), "quick-run")       # doctest: +SKIP
-    >>> result.with_action.relative_reduction                            # doctest: +SKIP
-    0.62
+    A robot whose flow follows its commands 6 frames late: the delay is found (within a
+    frame), and the model with the action predicts better than the one without.
+
+    >>> import tempfile
+    >>> from flowahead.evaluation.example_data import example_recording
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> robot = example_recording(folder / "robot.h5", n=900)
+    >>> settings = RunSettings.resolve(recording=robot, minutes=2, test_minutes=1,
+    ...     max_delay_s=0.6, sweep_initial_std=(), baselines=False, curve_points=2)
+    >>> result = run(settings, folder / "run")
+    >>> abs(result.alignment.best_frames - 6) <= 1
+    True
+    >>> result.with_action.relative_reduction > result.without_action.relative_reduction > 0
+    True
+    >>> sorted(p.name for p in (folder / "run").glob("*.json"))
+    ['metrics.json', 'results.json']
+
+    (``flowahead demo`` is ``run(RunSettings.resolve(...), out, report=True)``.)
     """
     wall = time.perf_counter()
     out = Path(out)

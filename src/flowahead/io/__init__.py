@@ -7,7 +7,7 @@ from flowahead.io.actions import (
     LINEAR_SPEED,
     action_from_command,
 )
-from flowahead.io.recording import Recording, RecordingWriter, add_streams, atomic_path
+from flowahead.io.recording import Recording, RecordingWriter, add_streams
 
 __all__ = [
     "ACTION_COMMANDS",
@@ -18,5 +18,4 @@ __all__ = [
     "RecordingWriter",
     "action_from_command",
     "add_streams",
-    "atomic_path",
 ]

@@ -6,25 +6,15 @@ after a single ``mjr_render`` halves the cost, which dominates simulation time.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 import mujoco
 import numpy as np
 
-from flowahead.camera import Intrinsics
 from flowahead.errors import FlowaheadError
 
 # MuJoCo camera (x right, y up, looking along -z) to OpenCV camera (x right, y down, z forward).
 MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
-
-
-def intrinsics(width: int, height: int, fovy_deg: float) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) of MuJoCo's pinhole projection: ``Intrinsics.from_fov`` as a tuple.
-
-    Kept for callers not yet on :class:`flowahead.camera.Intrinsics`.
-    """
-    return dataclasses.astuple(Intrinsics.from_fov(width, height, fovy_deg=fovy_deg))
 
 
 def camera_pose(data: mujoco.MjData, camera_id: int) -> np.ndarray:

@@ -10,7 +10,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from flowahead.errors import RecordingError
-from flowahead.io.recording import Recording, atomic_path
+from flowahead.files import atomic_path
+from flowahead.io.recording import Recording
 from flowahead.sim.events import bump_events
 from flowahead.sim.world import RoomLayout, generate_room
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import imageio_ffmpeg
 
 from flowahead.errors import RecordingError
-from flowahead.io.recording import Recording, atomic_path
+from flowahead.files import atomic_path
+from flowahead.io.recording import Recording
 from flowahead.progress import track
 
 

@@ -16,8 +16,6 @@ from typing import Any
 
 # Public name -> the module that defines it.
 _EXPORTS = {
-    "DEFAULT_GRID": "flowahead.grid",  # re-exported until every caller uses flowahead.grid
-    "Grid": "flowahead.grid",
     "DIS_PRESETS": "flowahead.vision.opencv_flow",
     "DISFlow": "flowahead.vision.opencv_flow",
     "FarnebackFlow": "flowahead.vision.opencv_flow",
