@@ -123,6 +123,24 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
     ----------
     model_ : IncrementalGMM or None
         The mixture (None during the warm-up).
+
+    Examples
+    --------
+    A robot whose floor flows down 8 px/frame while it drives, stopping and starting every
+    2 s; its wheels follow the command a tick later. Given that it is driving now, the
+    forecast 3 ticks ahead depends on the action it takes:
+
+    >>> rng = np.random.default_rng(0)
+    >>> fc = FlowForecaster(horizon=3, grid=(1, 1))
+    >>> moving = 0.0
+    >>> for t in range(600):
+    ...     action = 1 if (t // 30) % 2 else 0                        # forward / stop
+    ...     flow = rng.normal(0, 0.02, (1, 1, 2)) + [0.0, 8.0 * moving]
+    ...     _ = fc.step(flow, action, velocity=[0.3 * moving, 0.0])  # learn, forecast
+    ...     moving = float(action == 1)
+    >>> driving = np.array([[[0.0, 8.0]]])
+    >>> [round(float(fc.predict_one(driving, a, [0.3, 0.0]).mean[0, 0, 1]), 1) for a in (1, 0)]
+    [8.0, 0.0]
     """
 
     kind = "igmm"

@@ -46,6 +46,19 @@ class TDCollisionValue(AnticipatorBase):
         Alarm when the signal reaches it.
     min_gap_frames : int
         Released ticks needed before a press counts as a new bump (15 = 1 s at 15 Hz).
+
+    Examples
+    --------
+    Component 2 is always active just before a bump, component 1 two ticks earlier: the
+    value learns how near the bump each is (gamma ** ticks to go).
+
+    >>> td = TDCollisionValue(gamma=0.5, lam=0.0, alpha=0.5, min_gap_frames=0)
+    >>> ids = np.array([0, 1, 2])
+    >>> for _ in range(200):
+    ...     for state, bump in ((0, False), (1, False), (2, False), (0, True)):
+    ...         _ = td.update_components(np.eye(3)[state], ids, bump)
+    >>> [round(td.component_signal(np.eye(3)[s], ids), 2) for s in (1, 2)]
+    [0.5, 1.0]
     """
 
     name = "td"

@@ -1,4 +1,4 @@
-"""metrics.json: the report's machine-readable figures, in the DESIGN.md contract.
+"""metrics.json: the run's machine-readable figures, in the contract of docs/architecture.md.
 
 Contract (keys may be added, never renamed)::
 

@@ -223,8 +223,6 @@ def figure_inputs(
     }
     figures = FigureData(
         regions=tuple(tuple(r) for r in FD.choose_regions(L.flow, L.action, delay, cells)),
-        conditional_horizons=FD.CONDITIONAL_HORIZONS,
-        floor_rows=FD.FLOOR_ROWS,
         frame_titles=titles,
         topdown_images=tuple(_topdown(result, learn, test)) if result.settings.simulated else (),
     )

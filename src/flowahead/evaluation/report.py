@@ -447,45 +447,26 @@ def model_label(result: RunResult) -> str:
 
 def baseline_rows(result: RunResult) -> list[list[Any]]:
     """The baselines table: naive, the online mixture with and without action, offline ones."""
+
+    def row(name: str, action: bool, p: Any, seconds: float | None) -> list[Any]:
+        return [
+            name,
+            action,
+            p.aepe,
+            p.relative_reduction,
+            p.log_likelihood_ratio,
+            p.n_components,
+            seconds,
+        ]
+
     label = model_label(result)
-    rows = [result.baselines[0]] if result.baselines else []
-    out = [
-        [
-            r.name,
-            r.action,
-            r.scores.aepe,
-            r.scores.relative_reduction,
-            r.scores.log_likelihood_ratio,
-            r.scores.n_components,
-            r.seconds,
-        ]
-        for r in rows
+    rows = [row(r.name, r.action, r.scores, r.seconds) for r in result.baselines[:1]]
+    rows += [
+        row(label, True, result.with_action, None),
+        row(label, False, result.without_action, None),
     ]
-    for flag, p in ((True, result.with_action), (False, result.without_action)):
-        out.append(
-            [
-                label,
-                flag,
-                p.aepe,
-                p.relative_reduction,
-                p.log_likelihood_ratio,
-                p.n_components,
-                None,
-            ]
-        )
-    out += [
-        [
-            r.name,
-            r.action,
-            r.scores.aepe,
-            r.scores.relative_reduction,
-            r.scores.log_likelihood_ratio,
-            r.scores.n_components,
-            r.seconds,
-        ]
-        for r in result.baselines[1:]
-    ]
-    return out
+    rows += [row(r.name, r.action, r.scores, r.seconds) for r in result.baselines[1:]]
+    return rows
 
 
 def render_html(

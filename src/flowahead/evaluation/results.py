@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from flowahead.errors import FlowaheadError
+from flowahead.evaluation.figure_data import CONDITIONAL_HORIZONS, FLOOR_ROWS
 from flowahead.evaluation.settings import RunSettings
 from flowahead.files import load_npz, read_json, save_npz, write_json
 
@@ -273,8 +274,8 @@ class FigureData:
     """
 
     regions: tuple[tuple[float, float, float, float], ...] = ()
-    conditional_horizons: tuple[int, ...] = ()
-    floor_rows: int = 2
+    conditional_horizons: tuple[int, ...] = CONDITIONAL_HORIZONS
+    floor_rows: int = FLOOR_ROWS
     frame_titles: tuple[str, ...] = ()
     topdown_images: tuple[dict[str, str], ...] = ()
 
@@ -283,13 +284,10 @@ class FigureData:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FigureData:
-        return cls(
-            regions=tuple(tuple(r) for r in d.get("regions", ())),
-            conditional_horizons=tuple(d.get("conditional_horizons", ())),
-            floor_rows=int(d.get("floor_rows", 2)),
-            frame_titles=tuple(d.get("frame_titles", ())),
-            topdown_images=tuple(d.get("topdown_images", ())),
-        )
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        if "regions" in d:
+            d["regions"] = tuple(tuple(r) for r in d["regions"])
+        return cls(**d)
 
 
 def example_result(reduction: float = 0.6, **changes: Any) -> RunResult:

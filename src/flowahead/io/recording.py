@@ -1,6 +1,6 @@
 """The Recording: one HDF5 file per run, every stream indexed by the same frame number.
 
-Layout and attributes are those of ../shared/DESIGN.md ("Data: the Recording"). Files are
+Layout and attributes are those of docs/architecture.md ("The Recording"). Files are
 never half-written: writers fill a temporary file in the destination folder, validate it
 and rename it into place, so an interrupted run leaves the destination untouched.
 """
@@ -158,7 +158,7 @@ def _open_for_read(path: str | os.PathLike[str]) -> h5py.File:
 
 @dataclass
 class Recording:
-    """A run's streams, all indexed by frame number n (see DESIGN.md).
+    """A run's streams, all indexed by frame number n (see docs/architecture.md).
 
     Small streams live in memory; ``image`` and ``depth`` stay in the file and are read on
     demand with :meth:`read_images` / :meth:`iter_images` / :meth:`read_depth`, unless

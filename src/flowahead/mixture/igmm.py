@@ -1,6 +1,6 @@
 """IncrementalGMM: an online Gaussian mixture learnt one sample at a time (IGMN family).
 
-The algorithm is the one of ../shared/DESIGN.md ("The learning core"): a chi-square (or
+The algorithm (decisions in docs/architecture.md): a chi-square (or
 likelihood) novelty test creates components, otherwise every component with enough
 posterior absorbs the sample by the exact weighted running mean and covariance (West's
 recursion), whose precision and log-determinant follow by Sherman-Morrison and the matrix

@@ -1,0 +1,61 @@
+"""The rooms of src/flowahead import only downwards (docs/architecture.md, "Rooms")."""
+
+from __future__ import annotations
+
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "flowahead"
+FOUNDATION = {"errors", "files", "grid", "camera", "progress", "__init__"}
+ALLOWED = {
+    "errors": set(),
+    "files": set(),
+    "grid": {"errors"},
+    "camera": set(),
+    "progress": set(),
+    "mixture": {"errors", "files"},
+    "vision": FOUNDATION,
+    "io": FOUNDATION,
+    "sim": FOUNDATION | {"io"},
+    "anticipation": FOUNDATION | {"mixture", "io"},
+    "evaluation": FOUNDATION | {"mixture", "io", "vision", "sim", "anticipation"},
+    "commands": FOUNDATION | {"mixture", "io", "vision", "sim", "anticipation", "evaluation"},
+    "cli": FOUNDATION | {"commands"},
+    "__main__": {"cli"},
+}
+
+
+def _imports() -> dict[str, dict[str, set[str]]]:
+    """room -> imported room -> files that import it."""
+    found: dict[str, dict[str, set[str]]] = defaultdict(lambda: defaultdict(set))
+    for path in SRC.rglob("*.py"):
+        rel = path.relative_to(SRC)
+        room = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for name in names:
+                parts = name.split(".")
+                if parts[0] == "flowahead":
+                    target = parts[1] if len(parts) > 1 else "__init__"
+                    if target != room:
+                        found[room][target].add(str(rel))
+    return found
+
+
+@pytest.mark.parametrize("room", sorted(ALLOWED))
+def test_each_room_imports_only_the_rooms_below_it(room):
+    bad = {t: sorted(files) for t, files in _imports()[room].items() if t not in ALLOWED[room]}
+    assert bad == {}, f"{room} imports {bad}"
+
+
+def test_every_room_is_listed():
+    rooms = {p.name for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    rooms |= {p.stem for p in SRC.glob("*.py")}
+    assert rooms - {"__init__"} <= set(ALLOWED)
