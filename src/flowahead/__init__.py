@@ -16,6 +16,9 @@ _LAZY = {
     "Recording": "flowahead.io",
     "RecordingWriter": "flowahead.io",
     "FlowForecaster": "flowahead.anticipation",
+    "Grid": "flowahead.grid",
+    "RunSettings": "flowahead.evaluation.settings",
+    "run": "flowahead.evaluation.pipeline",
 }
 
 __all__ = ["__version__", *_LAZY]
