@@ -311,3 +311,28 @@ def test_rate_above_the_image_rate_repeats_frames_and_warns(tmp_path):
     assert rec.n_frames == 23  # 0 .. 1.1 s every 50 ms
     np.testing.assert_array_equal(rec.image[0], rec.image[1])
     np.testing.assert_array_equal(rec.image[1], truth_image(seed=0))
+
+
+def test_a_pause_starts_a_segment_and_no_frame_is_made_inside_it(tmp_path, capsys):
+    """Teleop with a 5 s pause: at --rate 10 the import makes no frame in the pause (the
+    old zero-order hold invented 50 frames of one frozen image there), and the CLI says so."""
+    from flowahead.cli import main
+
+    b = BagBuilder("sqlite3")
+    times = [0.1 * k for k in range(10)] + [5.9 + 0.1 * k for k in range(10)]
+    for k, t in enumerate(times):
+        b.image("/image", ns(t), truth_image(seed=k))
+    b.twist("/cmd", ns(0.05), 0.3, 0.0)
+    bag = b.write(tmp_path / "b")
+    rec = Recording.load(import_bags([bag], tmp_path / "r.h5", rate_hz=10.0), images=True)
+    assert rec.segment_starts.tolist() == [10] and rec.n_frames == 20
+    assert rec.segment_ids.tolist() == [0] * 10 + [1] * 10
+    inside = (rec.time > 0.9 + 1e-9) & (rec.time < 5.9 - 1e-9)
+    assert not inside.any()  # not one frame inside the pause
+    np.testing.assert_array_equal(rec.image[10], truth_image(seed=10))
+    # the CLI prints the pauses it found; a --max-gap above the pause keeps one segment
+    assert main(["import-bag", str(bag), "--out", str(tmp_path / "c.h5")]) == 0
+    out = capsys.readouterr().out
+    assert "2 segments; pauses (no frame made in them): 5.0 s at 0.9 s" in out
+    one = Recording.load(import_bags([bag], tmp_path / "o.h5", max_gap_s=10.0))
+    assert one.segment_starts.size == 0

@@ -73,3 +73,15 @@ def test_hold_with_timeout_replaces_stale_values():
         stale=0,
     )
     np.testing.assert_array_equal(got, [1, 1, 1, 2, 2, 0])
+
+
+def test_gaps_are_steps_beyond_two_and_a_half_median_periods_or_max_gap():
+    from flowahead.io.bag_resample import find_gaps, segmented_clock
+
+    t = np.array([0, 100, 200, 300, 520, 620, 2000, 2100]) * 10**6  # ms -> ns
+    assert find_gaps(t).tolist() == [6]  # 220 ms is < 2.5 x 100 ms; 1380 ms is a pause
+    assert find_gaps(t, max_gap_s=0.2).tolist() == [4, 6]
+    ticks, source, segment = segmented_clock(t, rate_hz=10.0)
+    assert segment.tolist() == [0] * 7 + [1] * 2
+    assert (np.diff(ticks)[segment[1:] == segment[:-1]] == 10**8).all()
+    assert source.tolist() == [0, 1, 2, 3, 3, 3, 4, 6, 7]  # ticks up to each stretch's last image

@@ -223,7 +223,9 @@ def estimate_delay(
     s = flow_modes(_stream_inputs(recording, flow_stream), n_modes)
     first = int(cand.max()) + 2  # every candidate scores frames t = first .. N-1
     t = np.arange(first, recording.n_frames)
+    seg = recording.segment_ids
     ok = np.isfinite(s[t]).all(axis=1) & np.isfinite(s[t - 1]).all(axis=1)
+    ok &= seg[t] == seg[t - first + 1]  # every candidate's action and S_t in one segment
     t = t[ok]
     skip = int(round(skip_s * rate))
     if t.size <= skip + 10:

@@ -293,6 +293,11 @@ class StreamForecaster:
         """The forecast of OF_{t+T} from the tick (OF_t, A_t, V_t), without learning."""
         return self._forecast(assemble_inputs(flow, action, velocity, command, self.spec)[0])
 
+    def break_stream(self) -> None:
+        """A pause in the stream: forget the last T ticks, so that no pair spans it (what was
+        learnt is kept)."""
+        self._ring.clear()
+
     def step(self, flow: np.ndarray, action: int, velocity: Any, command: Any = None) -> Forecast:
         """Live use: learn the pair completed at this tick, then forecast t + T.
 

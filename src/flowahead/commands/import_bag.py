@@ -44,6 +44,11 @@ def import_bag(
         "--clock",
         help="Message times: 'receive' (when recorded) or 'header' (stamps where present).",
     ),
+    max_gap: float | None = typer.Option(
+        None,
+        "--max-gap",
+        help="Seconds between images that make a pause (default 2.5 frame periods).",
+    ),
 ) -> None:
     """Import ROS bags into a Recording."""
     from flowahead.io.actions import ACTION_NAMES
@@ -64,6 +69,7 @@ def import_bag(
             require_cmd=not no_cmd,
             cmd_timeout_s=cmd_timeout,
             clock=clock,  # type: ignore[arg-type]  # checked by import_bags
+            max_gap_s=max_gap,
         )
     for warning in caught:
         typer.echo(f"warning: {warning.message}", err=True)
@@ -77,6 +83,12 @@ def import_bag(
     )
     topics = [f"{k.removesuffix('_topic')} {v}" for k, v in a.items() if k.endswith("_topic")]
     typer.echo("topics: " + ", ".join(topics))
+    starts = rec.segment_starts
+    if starts.size:
+        pauses = ", ".join(
+            f"{rec.time[i] - rec.time[i - 1]:.1f} s at {rec.time[i - 1]:.1f} s" for i in starts
+        )
+        typer.echo(f"{starts.size + 1} segments; pauses (no frame made in them): {pauses}")
 
 
 def register(app: typer.Typer) -> None:

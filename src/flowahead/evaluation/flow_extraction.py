@@ -35,8 +35,9 @@ def extract_flow(
     """Compute grid flow for every frame of a Recording and store it, atomically.
 
     Adds the dataset ``flow`` (N, rows, cols, 2): flow[n] from frame n-1 to frame n, NaN
-    at n = 0; ``flow_gt`` the same from depth and camera poses where the Recording has
-    both; attributes ``grid`` (rows, cols), ``flow_method`` (the estimator's name) and
+    at n = 0 and at the first frame of every segment (no flow across a pause);
+    ``flow_gt`` the same from depth and camera poses where the Recording has both;
+    attributes ``grid`` (rows, cols), ``flow_method`` (the estimator's name) and
     ``flow_ms_per_frame`` (mean estimator + sampling time).
 
     Parameters
@@ -73,7 +74,10 @@ def extract_flow(
     if progress:
         frames = track(frames, f"flow ({extractor.method})", total=n)
     spent = 0.0
+    starts = set(rec.segment_starts.tolist())
     for i, item in frames:
+        if i in starts:
+            extractor.reset()  # a pause: the next frame starts a new stream
         image, depth = item if truth else (item, None)
         pose = rec.camera_pose[i] if truth else None
         start = time.perf_counter()

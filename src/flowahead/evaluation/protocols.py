@@ -120,10 +120,22 @@ def recording_flow(recording: Recording, grid: Grid | None = None) -> np.ndarray
     return recording.flow
 
 
-def stream_pairs(model: StreamForecaster, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
-    """All (X_t, Y_{t+T}) pairs of a Recording in a model's features."""
+def within_segments(rec: Recording, horizon: int) -> np.ndarray:
+    """(N - T,) whether tick t and tick t + T lie in the same segment (no pause between)."""
+    seg = rec.segment_ids
+    n = max(rec.n_frames - horizon, 0)
+    return seg[:n] == seg[horizon : horizon + n]
+
+
+def stream_pairs(
+    model: StreamForecaster, rec: Recording
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (X_t, Y_{t+T}) pairs of a Recording in a model's features, and their ticks t;
+    pairs that would span a pause (two segments) are left out."""
     flow = recording_flow(rec, model.spec.grid)
-    return model.pairs(flow, rec.action, rec.velocity, rec.command)
+    x, y = model.pairs(flow, rec.action, rec.velocity, rec.command)
+    keep = within_segments(rec, model.horizon)
+    return x[keep], y[keep], np.flatnonzero(keep)
 
 
 def run_stream(
@@ -193,11 +205,18 @@ def run_stream(
         flow, recording.action, recording.velocity, recording.command
     )
     x_naive, y_naive = naive.pairs(flow, recording.action, recording.velocity, recording.command)
+    within = within_segments(recording, horizon)
+    starts = set(recording.segment_starts.tolist())
     action, velocity, bump = recording.action, recording.velocity, recording.bump
     ticks = track(range(n), description, total=n) if progress else range(n)
     for t in ticks:
-        if score and learn and t >= horizon:  # score the pair completing now before learning it
-            s = t - horizon
+        if t in starts:  # a pause: no pair, credit or history reaches across it
+            forecaster.break_stream()
+            naive.break_stream()
+            for a in anticipators.values():
+                a.reset()
+        s = t - horizon
+        if score and learn and s >= 0 and within[s]:  # score the pair before learning it
             trace.loglik[s] = forecaster.log_likelihood(x_model[s], y_model[s])[0]
             trace.loglik_naive[s] = naive.log_likelihood(x_naive[s], y_naive[s])[0]
         args = (flow[t], int(action[t]), velocity[t], recording.command[t])
@@ -211,14 +230,15 @@ def run_stream(
         trace.step_seconds += time.perf_counter() - start
         if learn and score:  # the naive reference learns only where it scores
             naive.step(*args)
-        if t + horizon < n:
+        if t + horizon < n and within[t]:  # a forecast across a pause is never scored
             trace.prediction[t] = fc.mean
         trace.n_components[t] = forecaster.n_components
         if on_tick is not None:
             on_tick(t + 1)
     if score and not learn and x_model.shape[0]:
-        trace.loglik[: n - horizon] = forecaster.log_likelihood(x_model, y_model)
-        trace.loglik_naive[: n - horizon] = naive.log_likelihood(x_naive, y_naive)
+        ok = np.flatnonzero(within)
+        trace.loglik[ok] = forecaster.log_likelihood(x_model[ok], y_model[ok])
+        trace.loglik_naive[ok] = naive.log_likelihood(x_naive[ok], y_naive[ok])
     return trace
 
 
@@ -265,14 +285,14 @@ def score_trace(trace: StreamTrace, recording: Recording) -> PredictionScores:
     """Prediction metrics of a trace over every tick with a future (0 .. N - T - 1)."""
     flow = recording_flow(recording)
     T = trace.horizon
-    stop = max(flow.shape[0] - T, 0)
+    t = np.flatnonzero(within_segments(recording, T))  # no horizon spans a pause
     return score_predictions(
-        trace.prediction[:stop],
-        flow[:stop],
-        flow[T : T + stop],
+        trace.prediction[t],
+        flow[t],
+        flow[t + T],
         T,
-        trace.loglik[:stop],
-        trace.loglik_naive[:stop],
+        trace.loglik[t],
+        trace.loglik_naive[t],
         int(trace.n_components[-1]) if trace.n_components.size else 0,
     )
 
@@ -290,17 +310,18 @@ def held_out_scores(
     Predictions are made for all pairs at once (the batch form of predict_one); without
     ``loglik`` the likelihood ratios are NaN (faster, for error-only curves).
     """
-    x, y = stream_pairs(model, test)
+    x, y, ticks = stream_pairs(model, test)
     flow = recording_flow(test)
     sel = np.arange(0, x.shape[0], stride)
     ll = ll_naive = np.full(sel.size, np.nan)
     if loglik:
-        xn, yn = stream_pairs(naive, test)
+        xn, yn, _ = stream_pairs(naive, test)
         ll, ll_naive = model.log_likelihood(x[sel], y[sel]), naive.log_likelihood(xn[sel], yn[sel])
+    t = ticks[sel]
     return score_predictions(
         model.predict(x[sel]),
-        flow[sel],
-        flow[sel + model.horizon],
+        flow[t],
+        flow[t + model.horizon],
         model.horizon,
         ll,
         ll_naive,
@@ -324,7 +345,7 @@ def learn_recordings(
         for model in (forecaster, naive):
             if model is None:
                 continue
-            X, Y = stream_pairs(model, rec)
+            X, Y, _ = stream_pairs(model, rec)
             if max_pairs is not None and len(X) > max_pairs:
                 keep = np.linspace(0, len(X) - 1, max_pairs).round().astype(int)
                 X, Y = X[keep], Y[keep]

@@ -107,14 +107,15 @@ class _LearningCurve:
         self.learn, self.test, self.rate = learn, test, learn.rate_hz
         self.with_action, self.without = models
         self.naive = naive
-        self.x, self.y = stream_pairs(self.without, learn)
+        self.x, self.y, self.ticks = stream_pairs(self.without, learn)
         self.done = 0
         self.points: list[tuple[float, float, float]] = []
 
     def __call__(self, ticks: int) -> None:
         if ticks not in self.checkpoints:
             return
-        upto = max(0, ticks - self.with_action.horizon)  # pairs complete by this tick
+        # pairs (t, t + T) complete by this tick
+        upto = int(np.searchsorted(self.ticks, ticks - self.with_action.horizon))
         self.without.partial_fit(self.x[self.done : upto], self.y[self.done : upto])
         self.done = upto
         red = [

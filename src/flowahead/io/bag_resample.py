@@ -52,6 +52,44 @@ def frame_clock(
     return ticks, np.searchsorted(image_ns, ticks, side="right") - 1
 
 
+GAP_FACTOR = 2.5
+"""A step between images longer than this many median periods is a pause."""
+
+
+def find_gaps(image_ns: np.ndarray, max_gap_s: float | None = None) -> np.ndarray:
+    """Indices of the images that follow a pause: a step longer than ``max_gap_s``, or by
+    default than :data:`GAP_FACTOR` median steps (a dropped frame or two is no pause).
+
+    >>> find_gaps(np.array([0, 1, 2, 3, 9, 10, 11]) * 10**8).tolist()
+    [4]
+    """
+    steps = np.diff(np.asarray(image_ns, dtype=np.int64))
+    if steps.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if max_gap_s is not None and not (np.isfinite(max_gap_s) and max_gap_s > 0):
+        raise BagError(f"--max-gap must be a positive number of seconds, got {max_gap_s}")
+    limit = max_gap_s * 1e9 if max_gap_s is not None else GAP_FACTOR * float(np.median(steps))
+    return np.flatnonzero(steps > limit) + 1
+
+
+def segmented_clock(
+    image_ns: np.ndarray, rate_hz: float | None = None, max_gap_s: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`frame_clock` within each stretch between pauses: (frame times, image index per
+    frame, segment per frame). No frame is made inside a pause, whatever the rate.
+    """
+    image_ns = np.asarray(image_ns, dtype=np.int64)
+    frame_clock(image_ns)  # checks the times
+    bounds = [0, *find_gaps(image_ns, max_gap_s).tolist(), image_ns.size]
+    ticks, source, segment = [], [], []
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        t, src = frame_clock(image_ns[lo:hi], rate_hz)
+        ticks.append(t)
+        source.append(src + lo)
+        segment.append(np.full(t.size, k, dtype=np.int32))
+    return np.concatenate(ticks), np.concatenate(source), np.concatenate(segment)
+
+
 def hold(
     event_ns: np.ndarray,
     values: np.ndarray,

@@ -39,7 +39,7 @@ from flowahead.errors import BagError
 from flowahead.io import bag_messages as bm
 from flowahead.io.actions import ACTION_COMMANDS, action_from_command
 from flowahead.io.bag_reader import BagSet
-from flowahead.io.bag_resample import frame_clock, hold, latch_bumps, median_rate
+from flowahead.io.bag_resample import hold, latch_bumps, median_rate, segmented_clock
 from flowahead.io.bag_scan import Clock, Scan, scan_bags
 from flowahead.io.bag_topics import BagTopics, select_topics
 from flowahead.io.recording import RecordingWriter
@@ -157,7 +157,7 @@ def _write_frames(
     # when --rate skips it, several when it repeats it).
     bounds = np.searchsorted(source, np.arange(n_used + 1), side="left")
     messages = islice(bags.messages([topics.image]), n_used)
-    with RecordingWriter(out, attrs, streams=("image",)) as writer:
+    with RecordingWriter(out, attrs, streams=("image", "segment")) as writer:
         for i, msg in enumerate(track(messages, "decoding images", total=n_used)):
             frames = range(bounds[i], bounds[i + 1])
             if not frames:
@@ -231,6 +231,7 @@ def import_bags(
     require_cmd: bool = True,
     cmd_timeout_s: float | None = None,
     clock: Clock = "receive",
+    max_gap_s: float | None = None,
 ) -> Path:
     """Import one run's bags into a Recording at ``out``, written atomically.
 
@@ -255,6 +256,10 @@ def import_bags(
         Message times: when the recorder received them (default, one clock for all), or
         their header stamps where every message of a topic has one (capture times; topics
         without headers, such as Twist, keep receive times).
+    max_gap_s : float, optional
+        A step between images longer than this is a pause (default: 2.5 median steps).
+        Each pause starts a new segment (the ``segment`` stream); no frame is made inside
+        a pause, and nothing learnt or scored later spans one.
 
     Returns
     -------
@@ -288,11 +293,11 @@ def import_bags(
         if scan.first_image is None:
             raise BagError(f"image topic '{topics.image}' has no messages")
         image_ns = scan.images.times(clock)
-        frame_ns, source = frame_clock(image_ns, rate_hz)
+        frame_ns, source, segment = segmented_clock(image_ns, rate_hz, max_gap_s)
         attrs = _attributes(scan, topics, bags.paths, image_ns, frame_ns, rate_hz, clock)
         if cmd_timeout_s is not None:
             attrs["cmd_timeout_s"] = float(cmd_timeout_s)
-        streams = _streams(scan, frame_ns, clock, cmd_timeout_s)
+        streams = {**_streams(scan, frame_ns, clock, cmd_timeout_s), "segment": segment}
         time_s = (frame_ns - frame_ns[0]) / 1e9
         _write_frames(bags, topics, out, attrs, source, streams, time_s)
     return out

@@ -27,9 +27,9 @@ from flowahead.grid import Grid
 from flowahead.io.actions import ACTION_NAMES
 
 REQUIRED_STREAMS = ("time", "action", "command", "velocity", "bump")
-OPTIONAL_STREAMS = ("image", "depth", "camera_pose", "flow", "flow_gt")
+OPTIONAL_STREAMS = ("image", "depth", "camera_pose", "flow", "flow_gt", "segment")
 # Streams small enough to keep in memory; image and depth are read on demand.
-SMALL_STREAMS = (*REQUIRED_STREAMS, "camera_pose", "flow", "flow_gt")
+SMALL_STREAMS = (*REQUIRED_STREAMS, "camera_pose", "flow", "flow_gt", "segment")
 REQUIRED_ATTRS = ("rate_hz", "width", "height", "fx", "fy", "cx", "cy", "action_names")
 
 _DTYPES = {
@@ -43,13 +43,14 @@ _DTYPES = {
     "camera_pose": np.float64,
     "flow": np.float32,
     "flow_gt": np.float32,
+    "segment": np.int32,
 }
 
 
 def _trailing_shape(name: str, attrs: Mapping[str, Any]) -> tuple[int, ...] | None:
     """Expected shape after the frame axis, or None where attrs do not fix it."""
     h, w = int(attrs["height"]), int(attrs["width"])
-    if name in ("time", "action", "bump"):
+    if name in ("time", "action", "bump", "segment"):
         return ()
     if name in ("command", "velocity"):
         return (2,)
@@ -128,6 +129,8 @@ def validate_file(h5: h5py.File, *, source: str = "recording") -> int:
             raise RecordingError(f"{source}: dataset 'time' contains NaN or inf")
         if n > 1 and not np.all(np.diff(t) > 0):
             raise RecordingError(f"{source}: dataset 'time' is not strictly increasing")
+        if "segment" in h5 and n > 1 and np.any(np.diff(h5["segment"][()]) < 0):
+            raise RecordingError(f"{source}: dataset 'segment' is not non-decreasing")
         a = h5["action"][()]
         if a.size and (a.min() < -1 or a.max() >= len(ACTION_NAMES)):
             raise RecordingError(
@@ -174,6 +177,10 @@ class Recording:
         Grid flow (N, rows, cols, 2), pixels per frame from frame n-1 to n.
     camera_pose : ndarray or None
         (N, 4, 4) camera-to-world transforms (simulator only).
+    segment : ndarray or None
+        (N,) int32, the continuous stretch of recording each frame belongs to: a new value
+        after each pause. Nothing (a flow vector, a learning pair, a horizon) spans two
+        segments. None: one segment.
     image, depth : ndarray or None
         In-memory frames, when loaded or built in memory.
     path : Path or None
@@ -202,6 +209,7 @@ class Recording:
     attrs: dict[str, Any] = field(default_factory=dict)
     flow: np.ndarray | None = None
     flow_gt: np.ndarray | None = None
+    segment: np.ndarray | None = None
     camera_pose: np.ndarray | None = None
     image: np.ndarray | None = None
     depth: np.ndarray | None = None
@@ -253,6 +261,18 @@ class Recording:
     def intrinsics(self) -> np.ndarray:
         """3x3 pinhole camera matrix from fx, fy, cx, cy."""
         return self.camera.matrix()
+
+    @property
+    def segment_ids(self) -> np.ndarray:
+        """(N,) segment of each frame (all 0 without a ``segment`` stream)."""
+        if self.segment is None:
+            return np.zeros(self.n_frames, dtype=np.int32)
+        return np.asarray(self.segment, dtype=np.int32)
+
+    @property
+    def segment_starts(self) -> np.ndarray:
+        """Frames that start a segment after a pause (frame 0 excluded)."""
+        return np.flatnonzero(np.diff(self.segment_ids) != 0) + 1
 
     def has(self, name: str) -> bool:
         """Whether the stream exists (in memory or in the file)."""
