@@ -35,7 +35,15 @@ app = typer.Typer(
 )
 
 # Modules under flowahead.commands that define verbs; each has register(app).
-COMMAND_MODULES: list[str] = ["flow", "bench", "import_bag", "simulate", "demo", "anticipation"]
+COMMAND_MODULES: list[str] = [
+    "flow",
+    "bench",
+    "import_bag",
+    "simulate",
+    "demo",
+    "anticipation",
+    "sweep",
+]
 
 
 def _version(value: bool) -> None:

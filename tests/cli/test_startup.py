@@ -21,6 +21,10 @@ HEAVY = (
     "scipy",
     "sklearn",
     "matplotlib",
+    "dask",
+    "distributed",
+    "pandas",
+    "pyarrow",
 )
 
 # Runs in a fresh interpreter: --help of the root, then of every verb, noting after each

@@ -1,0 +1,648 @@
+"""Many pipeline runs at once on Dask: worlds x delays x settings, resumable, with CIs.
+
+A sweep is the cartesian product of simulated worlds (``--worlds``) and actuation delays
+(``--delays``), or of Recordings (``--recordings``), with any pipeline setting swept by
+``--set NAME=V1,V2``. Each cell of the product is one call of the one pipeline,
+:func:`flowahead.evaluation.pipeline.run`, on its own typed :class:`RunSettings`.
+
+Cells run as Dask tasks: on a LocalCluster of process workers (one thread each, BLAS
+threads 1, bound to 127.0.0.1, closed by the sweep), or on an existing cluster
+(``scheduler="tcp://host:8786"`` or ``DASK_SCHEDULER_ADDRESS``). A cell's folder is
+``DIR/cells/KEY`` (KEY from its settings and the code version): the pipeline runs in a
+hidden temporary folder beside it, which is renamed into place only when complete, so a
+folder under ``cells/`` is always whole. A finished cell is skipped by the next sweep; a
+cell that raises is recorded (``error.txt``, its traceback) and the others go on; a worker
+killed mid-cell makes Dask run the cell again elsewhere.
+
+The outputs: ``DIR/results.parquet`` (one row per cell: its settings and every metric),
+``DIR/summary.json`` (per condition: means with 95% bootstrap CIs over worlds, pooled
+recall, per-world minimum, events; see :mod:`flowahead.evaluation.sweep_stats`) and
+``DIR/report.html`` (:mod:`flowahead.evaluation.sweep_report`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import itertools
+import json
+import os
+import shutil
+import time
+import traceback
+import uuid
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from flowahead.errors import FlowaheadError, InvalidParameterError
+from flowahead.evaluation.settings import (
+    ModelSettings,
+    RecordingSource,
+    RunSettings,
+    SimulatedWorld,
+)
+from flowahead.files import write_json
+from flowahead.grid import Grid
+
+CELLS = "cells"
+CELL_JSON = "cell.json"
+ERROR_TXT = "error.txt"
+RESULTS_PARQUET = "results.parquet"
+SUMMARY_JSON = "summary.json"
+WORKER_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "FLOWAHEAD_NO_PROGRESS": "1",
+}
+SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+
+# ----------------------------------------------------------------------------- settings
+# --set NAME -> where it lives: the RunSettings itself, its model or its simulated world.
+_RUN_FIELDS = {f.name for f in fields(RunSettings) if f.name not in ("source", "model", "quick")}
+_MODEL_FIELDS = {f.name for f in fields(ModelSettings)}
+_WORLD_FIELDS = {f.name for f in fields(SimulatedWorld)} - {"world_seed", "actuation_delay_s"}
+SETTING_NAMES = tuple(sorted(_RUN_FIELDS | _MODEL_FIELDS | _WORLD_FIELDS))
+_TYPES = {
+    **{f.name: f.type for f in fields(RunSettings)},
+    **{f.name: f.type for f in fields(ModelSettings)},
+    **{f.name: f.type for f in fields(SimulatedWorld)},
+}
+_NONE = ("none", "auto", "")
+_BOOLS = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}
+
+
+def setting_value(name: str, text: str) -> Any:
+    """The typed value of ``--set NAME=TEXT`` (one value; lists inside use ``+``).
+
+    >>> setting_value("grid", "6x3"), setting_value("horizon", "auto")
+    (Grid(rows=3, cols=6), None)
+    >>> setting_value("anticipators", "credit+td"), setting_value("baselines", "no")
+    (('credit', 'td'), False)
+    """
+    if name not in _TYPES or name not in SETTING_NAMES:
+        raise InvalidParameterError(
+            f"unknown setting {name!r} for --set; choose from {', '.join(SETTING_NAMES)}"
+        )
+    kind = str(_TYPES[name])
+    text = str(text).strip()
+    try:
+        if name == "grid":
+            return Grid.parse(text)
+        if name == "horizon":
+            return None if text.lower() in _NONE else int(text)
+        if kind.startswith("tuple"):
+            items = [t for t in text.split("+") if t.strip()] if text.lower() != "none" else []
+            return tuple(float(t) if "float" in kind else t.strip() for t in items)
+        if kind == "bool":
+            return _BOOLS[text.lower()]
+        if kind == "int":
+            return int(text)
+        if kind == "float":
+            return float(text)
+        return text
+    except (KeyError, ValueError) as exc:
+        want = {"int": "an integer", "float": "a number", "bool": "true or false"}.get(
+            kind, "a value like 5x4" if name == "grid" else "a '+'-separated list"
+        )
+        raise InvalidParameterError(f"--set {name}={text!r}: {name} takes {want} ({exc})") from None
+
+
+def apply_setting(settings: RunSettings, name: str, value: Any) -> RunSettings:
+    """``settings`` with one --set value applied (model and world fields included)."""
+    if name in _MODEL_FIELDS:
+        return replace(settings, model=replace(settings.model, **{name: value}))
+    if name in _WORLD_FIELDS:
+        if not isinstance(settings.source, SimulatedWorld):
+            return settings  # a Recording has its own camera and rate
+        return replace(settings, source=replace(settings.source, **{name: value}))
+    return replace(settings, **{name: value})
+
+
+def parse_list(text: str, what: str, convert: Callable[[str], Any] = float) -> tuple[Any, ...]:
+    """``"3,4"`` or ``"0-19"`` (integers) or ``"0.1,0.3"`` as a tuple; errors name ``what``.
+
+    >>> parse_list("0-3,7", "worlds", int), parse_list("0.1,0.3", "delays")
+    ((0, 1, 2, 3, 7), (0.1, 0.3))
+    """
+    out: list[Any] = []
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        try:
+            if convert is int and "-" in part[1:]:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError(f"empty range {part}")
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(convert(part))
+        except ValueError:
+            kind = "integers or ranges like 0-19" if convert is int else "numbers"
+            raise InvalidParameterError(
+                f"{what}: {part!r} is not valid; give {kind} separated by commas"
+            ) from None
+    if not out:
+        raise InvalidParameterError(f"{what}: no values given")
+    return tuple(dict.fromkeys(out))
+
+
+def parse_sets(items: Iterable[str]) -> dict[str, tuple[Any, ...]]:
+    """``["size_scale=0.5,1", "grid=5x4,8x6"]`` as {name: typed values}."""
+    sets: dict[str, tuple[Any, ...]] = {}
+    for item in items:
+        name, sep, values = str(item).partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or not values.strip():
+            raise InvalidParameterError(f"--set {item!r}: write NAME=V1,V2 (e.g. size_scale=0.5,1)")
+        parts = [v for v in values.split(",") if v.strip() or name == "horizon"]
+        sets[name] = tuple(dict.fromkeys(setting_value(name, v) for v in parts))
+    return sets
+
+
+def value_label(value: Any) -> str:
+    """How a setting's value is shown in tables and conditions (``5x4``, ``credit+td``)."""
+    if isinstance(value, Grid):
+        return f"{value.cols}x{value.rows}"
+    if isinstance(value, tuple):
+        return "+".join(str(v) for v in value) or "none"
+    if value is None:
+        return "auto"
+    return str(value)
+
+
+# ----------------------------------------------------------------------------- cells
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep: its settings, the swept values that name it, and its key."""
+
+    settings: RunSettings
+    labels: dict[str, Any]
+    key: str
+
+    @property
+    def world(self) -> str:
+        """The unit the CIs resample: the world seed or the Recording's name."""
+        return str(self.labels["world"])
+
+
+def cell_key(settings: RunSettings) -> str:
+    """The folder name of a cell: hash of its settings, the code version and, for a
+    Recording, the file's content."""
+    from flowahead.evaluation.cache import code_version, stage_key
+
+    inputs = [Path(settings.source.path)] if isinstance(settings.source, RecordingSource) else []
+    params = {"settings": settings.to_dict(), "code": code_version()}
+    return stage_key("sweep-cell", params, inputs)[:20]
+
+
+def plan(
+    base: RunSettings,
+    *,
+    worlds: Sequence[int] = (),
+    delays: Sequence[float] = (),
+    recordings: Sequence[str | os.PathLike[str]] = (),
+    sets: Mapping[str, Sequence[Any]] | None = None,
+) -> list[Cell]:
+    """The cells of a sweep: (worlds x delays, then recordings) x every --set combination.
+
+    Each cell's settings are checked (``validate``) here, so a bad value fails at once.
+    """
+    sets = dict(sets or {})
+    for name in sets:
+        if name not in SETTING_NAMES:
+            raise InvalidParameterError(
+                f"unknown setting {name!r} for --set; choose from {', '.join(SETTING_NAMES)}"
+            )
+    sources: list[tuple[dict[str, Any], Any]] = []
+    world0 = base.source if isinstance(base.source, SimulatedWorld) else SimulatedWorld()
+    for seed in worlds:
+        for delay in delays or (world0.actuation_delay_s,):
+            src = replace(world0, world_seed=int(seed), actuation_delay_s=float(delay))
+            sources.append(({"world": str(seed), "delay_s": float(delay)}, src))
+    for rec in recordings:
+        sources.append(({"world": Path(rec).stem, "delay_s": None}, RecordingSource(Path(rec))))
+    if not sources:
+        raise InvalidParameterError("a sweep needs --worlds or --recordings")
+    names = list(sets)
+    cells: list[Cell] = []
+    for labels, source in sources:
+        for combo in itertools.product(*(sets[n] for n in names)):
+            s = replace(base, source=source)
+            for name, value in zip(names, combo, strict=True):
+                s = apply_setting(s, name, value)
+            s.validate()
+            lab = {**labels, **{n: value_label(v) for n, v in zip(names, combo, strict=True)}}
+            cells.append(Cell(s, lab, cell_key(s)))
+    seen: dict[str, Cell] = {}
+    for c in cells:
+        seen.setdefault(c.key, c)
+    return list(seen.values())
+
+
+def expand_recordings(pattern: str) -> tuple[Path, ...]:
+    """The Recordings a ``--recordings`` glob names (sorted); none found is an error."""
+    found = sorted(Path(p) for p in glob.glob(os.path.expanduser(pattern), recursive=True))
+    found = [p for p in found if p.is_file()]
+    if not found:
+        raise InvalidParameterError(f"--recordings {pattern!r}: no file matches")
+    return tuple(found)
+
+
+# ----------------------------------------------------------------------------- one cell
+def result_row(result: Any) -> dict[str, Any]:
+    """The metrics of one RunResult as flat columns (results.parquet)."""
+    a = result.alignment
+    rate = result.rate_hz
+    row: dict[str, Any] = {
+        "delay_est_frames": a.best_frames,
+        "delay_true_frames": a.true_frames,
+        "delay_est_s": a.best_frames / rate,
+        "delay_true_s": None if a.true_frames is None else a.true_frames / rate,
+        "delay_error_frames": None if a.true_frames is None else a.best_frames - a.true_frames,
+        "horizon_frames": result.horizon_frames,
+        "rate_hz": rate,
+        "n_frames_learn": result.n_frames_learn,
+        "n_frames_test": result.n_frames_test,
+    }
+    for tag, p in (("with_action", result.with_action), ("without_action", result.without_action)):
+        row[f"reduction_{tag}"] = p.relative_reduction
+        row[f"llr_{tag}"] = p.log_likelihood_ratio
+        row[f"aepe_{tag}"] = p.aepe
+        row[f"n_components_{tag}"] = p.n_components
+    row["aepe_naive"] = result.naive_aepe
+    for b in result.baselines:
+        row[f"reduction_{b.key}"] = b.scores.relative_reduction
+        row[f"llr_{b.key}"] = b.scores.log_likelihood_ratio
+    main = result.main
+    row["main_anticipator"] = result.main_anticipator
+    for k in ("n_bumps", "recall_at_1s", "median_lead_s", "false_alarms_per_min", "pr_auc_2s"):
+        row[k] = getattr(main, k)
+    for name, c in result.collision.items():
+        for k in ("recall_at_1s", "false_alarms_per_min", "pr_auc_2s", "median_lead_s"):
+            row[f"{name}_{k}"] = getattr(c, k)
+    row["flow_aepe_vs_ground_truth"] = result.flow_aepe_vs_ground_truth
+    row["pipeline_wall_s"] = result.wall_s
+    return row
+
+
+def settings_columns(settings: RunSettings) -> dict[str, Any]:
+    """Every setting of a cell as a flat column (``source_*``, ``model_*``, the rest)."""
+    d = settings.to_dict()
+    cols = {f"source_{k}": v for k, v in d.pop("source").items()}
+    cols |= {f"model_{k}": v for k, v in d.pop("model").items()}
+    d["grid"] = value_label(settings.grid)
+    d["anticipators"] = value_label(settings.anticipators)
+    d["sweep_initial_std"] = value_label(settings.sweep_initial_std)
+    return cols | d
+
+
+def _set_worker_environment() -> None:
+    """Headless MuJoCo before it is imported, one BLAS thread, no progress bars."""
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # flowahead.sim.use_headless_gl() does the same
+    with contextlib.suppress(Exception):
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+
+
+def run_cell(settings_dict: dict[str, Any], cells_dir: str, key: str) -> dict[str, Any]:
+    """Run one cell on a worker and move its folder into ``cells_dir/key``.
+
+    Returns the cell record (also written as cell.json): status "ok" with its metrics, or
+    "failed" with the error's last line (the traceback is in error.txt). A finished cell
+    already there is returned as it is.
+    """
+    _set_worker_environment()
+    final = Path(cells_dir) / key
+    done = read_cell(final)
+    if done is not None and done["status"] == "ok":
+        return done
+    tmp = final.with_name(f".{key}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    tmp.mkdir(parents=True)
+    start = time.perf_counter()
+    record: dict[str, Any] = {
+        "key": key,
+        "settings": settings_dict,
+        "host": os.uname().nodename,
+        "pid": os.getpid(),
+    }
+    try:
+        from flowahead.evaluation.pipeline import run
+
+        result = run(RunSettings.from_dict(settings_dict), tmp)
+        record |= {"status": "ok", "metrics": result_row(result), "error": None}
+    except Exception as exc:
+        (tmp / ERROR_TXT).write_text(traceback.format_exc())
+        last = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        record |= {"status": "failed", "metrics": {}, "error": f"{type(exc).__name__}: {last}"}
+    record["cell_wall_s"] = time.perf_counter() - start
+    write_json(tmp / CELL_JSON, record)
+    _move_into_place(tmp, final)
+    return read_cell(final) or record
+
+
+def _move_into_place(tmp: Path, final: Path) -> None:
+    """Rename a finished cell folder onto ``final`` (replacing a failed one)."""
+    try:
+        if final.exists():
+            other = read_cell(final)
+            if other is not None and other["status"] == "ok":  # a twin attempt won
+                shutil.rmtree(tmp, ignore_errors=True)
+                return
+            old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
+            os.replace(final, old)
+            shutil.rmtree(old, ignore_errors=True)
+        os.replace(tmp, final)
+    except OSError:
+        if read_cell(final) is None:
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_cell(folder: Path) -> dict[str, Any] | None:
+    """A cell folder's record (cell.json), or None where there is none (not run yet)."""
+    try:
+        record = json.loads((Path(folder) / CELL_JSON).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and "status" in record else None
+
+
+# ----------------------------------------------------------------------------- engine
+@dataclass
+class SweepResult:
+    """What a sweep produced: one record per cell, the failures, the files written."""
+
+    out: Path
+    records: list[dict[str, Any]]
+    reused: int = 0
+    ran: int = 0
+    failed: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def results_path(self) -> Path:
+        return self.out / RESULTS_PARQUET
+
+    def table(self):
+        """results.parquet as a pandas DataFrame."""
+        import pandas as pd
+
+        return pd.read_parquet(self.results_path)
+
+
+def default_workers() -> int:
+    """One process worker per core."""
+    return max(1, os.cpu_count() or 1)
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None):
+    """A distributed Client: to ``scheduler`` (or $DASK_SCHEDULER_ADDRESS) when given, else
+    to a LocalCluster of ``workers`` process workers (one thread each, 127.0.0.1), which is
+    closed on exit."""
+    from distributed import Client, LocalCluster
+
+    address = scheduler or os.environ.get(SCHEDULER_ENV) or None
+    if address:
+        try:
+            client = Client(address, timeout="20s")
+        except OSError as exc:
+            raise FlowaheadError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = int(workers or default_workers())
+    if n < 1:
+        raise InvalidParameterError(f"--workers must be at least 1, got {n}")
+    env = {**WORKER_ENV, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        env["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        env=env,
+        silence_logs=50,
+    )
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _clean_temporaries(cells_dir: Path) -> None:
+    for tmp in cells_dir.glob(".*.tmp-*"):
+        shutil.rmtree(tmp, ignore_errors=True)
+    for old in cells_dir.glob(".*.old-*"):
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def run_sweep(
+    out: str | os.PathLike[str],
+    *,
+    base: RunSettings | None = None,
+    worlds: Sequence[int] = (),
+    delays: Sequence[float] = (),
+    recordings: Sequence[str | os.PathLike[str]] = (),
+    sets: Mapping[str, Sequence[Any]] | None = None,
+    cells: Sequence[Cell] | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+    retries: int = 1,
+    report: bool = True,
+    n_boot: int = 2000,
+) -> SweepResult:
+    """Run every cell not finished yet on Dask, then write results.parquet, summary.json and
+    (with ``report``) report.html under ``out``.
+
+    ``cells`` (from :func:`plan`) or the plan's arguments name the cells; ``client`` (a
+    distributed Client) overrides ``workers`` / ``scheduler``. Finished cells are reused
+    without starting a cluster. Ctrl-C cancels the cells still running and keeps the
+    finished ones (KeyboardInterrupt is re-raised).
+    """
+    wall = time.perf_counter()
+    out = Path(out)
+    if cells is None:
+        cells = plan(
+            base or RunSettings(), worlds=worlds, delays=delays, recordings=recordings, sets=sets
+        )
+    cells_dir = out / CELLS
+    cells_dir.mkdir(parents=True, exist_ok=True)
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[Cell] = []
+    for c in cells:
+        rec = read_cell(cells_dir / c.key)
+        if rec is not None and rec["status"] == "ok":
+            records[c.key] = rec
+        else:
+            todo.append(c)
+    reused = len(records)
+    if todo:
+        _clean_temporaries(cells_dir)
+        if client is not None:
+            records |= _run_cells(client, todo, cells_dir, retries, reused, len(cells))
+        else:
+            with dask_client(workers, scheduler) as own:
+                records |= _run_cells(own, todo, cells_dir, retries, reused, len(cells))
+        _clean_temporaries(cells_dir)
+    ordered = [_with_labels(records[c.key], c) for c in cells if c.key in records]
+    result = SweepResult(out, ordered, reused=reused, ran=len(todo))
+    result.failed = [r for r in ordered if r["status"] != "ok"]
+    write_tables(result, n_boot=n_boot)
+    if report:
+        from flowahead.evaluation.sweep_report import build_sweep_report
+
+        build_sweep_report(out)
+    result.wall_s = time.perf_counter() - wall
+    return result
+
+
+def _with_labels(record: dict[str, Any], cell: Cell) -> dict[str, Any]:
+    return {**record, "labels": cell.labels, "key": cell.key}
+
+
+def _run_cells(
+    client: Any, todo: Sequence[Cell], cells_dir: Path, retries: int, done: int, total: int
+) -> dict[str, dict[str, Any]]:
+    """Submit the cells, follow them with a progress bar, return their records."""
+    from distributed import wait
+
+    from flowahead.progress import make_progress
+
+    futures = {
+        client.submit(
+            run_cell,
+            c.settings.to_dict(),
+            str(cells_dir.resolve()),
+            c.key,
+            key=f"flowahead-cell-{c.key}",
+            retries=retries,
+            pure=False,
+        ): c
+        for c in todo
+    }
+    records: dict[str, dict[str, Any]] = {}
+    failed = 0
+    pending = set(futures)
+    try:
+        with make_progress() as progress:
+            task = progress.add_task("sweep", total=total, completed=done)
+            while pending:
+                try:
+                    finished, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    finished = set()
+                for fut in finished:
+                    cell = futures[fut]
+                    try:
+                        rec = fut.result()
+                    except Exception as exc:  # the task itself broke (not the pipeline)
+                        rec = {
+                            "key": cell.key,
+                            "settings": cell.settings.to_dict(),
+                            "status": "failed",
+                            "metrics": {},
+                            "error": f"{type(exc).__name__}: {exc}",
+                        }
+                    failed += rec["status"] != "ok"
+                    records[cell.key] = rec
+                    progress.advance(task)
+                running = _running(client, len(pending))
+                progress.update(task, description=f"sweep: {running} running, {failed} failed")
+    except BaseException:
+        client.cancel(list(pending), force=True)
+        raise
+    return records
+
+
+def _running(client: Any, pending: int) -> int:
+    """How many cells are on a worker now (at most the pending ones)."""
+    try:
+        busy = sum(len(v) for v in client.processing().values())
+    except Exception:
+        return pending
+    return min(busy, pending)
+
+
+# ----------------------------------------------------------------------------- tables
+def rows(result: SweepResult) -> list[dict[str, Any]]:
+    """One flat row per cell: key, status, the swept labels, every setting, the metrics."""
+    out = []
+    for r in result.records:
+        settings = RunSettings.from_dict(r["settings"])
+        row = {
+            "key": r["key"],
+            "status": r["status"],
+            "error": r.get("error"),
+            **settings_columns(settings),
+            **r["labels"],
+            **r.get("metrics", {}),
+            "cell_wall_s": r.get("cell_wall_s"),
+        }
+        out.append(row)
+    return out
+
+
+def condition_columns(table, labels: Sequence[str]) -> list[str]:
+    """The labels that tell conditions apart: the delay (simulated worlds) and every --set
+    with more than one value."""
+    out = []
+    for c in (c for c in labels if c != "world" and c in table.columns):
+        if c == "delay_s" and table[c].notna().any():
+            out.append(c)
+        elif c != "delay_s" and table[c].nunique(dropna=False) > 1:
+            out.append(c)
+    return out
+
+
+def write_tables(result: SweepResult, *, n_boot: int = 2000) -> None:
+    """results.parquet and summary.json (atomically) from the sweep's records."""
+    import pandas as pd
+
+    from flowahead.evaluation.sweep_stats import summarise
+    from flowahead.files import atomic_path
+
+    table = pd.DataFrame(rows(result))
+    labels = list(dict.fromkeys(k for r in result.records for k in r["labels"]))
+    with atomic_path(result.out / RESULTS_PARQUET) as tmp:
+        table.to_parquet(tmp, engine="pyarrow", index=False)
+    result.summary = summarise(table, condition_columns(table, labels), n_boot=n_boot)
+    result.summary["cells"] = {
+        "total": len(result.records),
+        "reused": result.reused,
+        "ran": result.ran,
+        "failed": [
+            {"key": r["key"], "labels": r["labels"], "error": r.get("error")} for r in result.failed
+        ],
+    }
+    write_json(result.out / SUMMARY_JSON, result.summary)
+
+
+__all__ = [
+    "Cell",
+    "SweepResult",
+    "apply_setting",
+    "dask_client",
+    "parse_list",
+    "parse_sets",
+    "plan",
+    "run_cell",
+    "run_sweep",
+    "setting_value",
+]

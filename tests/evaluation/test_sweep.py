@@ -1,0 +1,302 @@
+"""flowahead.evaluation.sweep: cells, the Dask engine (resume, failures, a killed worker),
+the bootstrap summaries and the sweep report."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from flowahead.errors import InvalidParameterError
+from flowahead.evaluation.example_data import example_recording
+from flowahead.evaluation.report import check_report
+from flowahead.evaluation.settings import RunSettings, SimulatedWorld
+from flowahead.evaluation.sweep import (
+    CELLS,
+    ERROR_TXT,
+    dask_client,
+    parse_list,
+    parse_sets,
+    plan,
+    read_cell,
+    run_sweep,
+)
+from flowahead.evaluation.sweep_stats import (
+    BOOT_SEED,
+    bootstrap_mean,
+    bootstrap_ratio,
+    summarise,
+)
+from flowahead.grid import Grid
+
+# A cheap cell on a synthetic Recording: no model-size sweep, no baselines, one curve point.
+FAST = RunSettings(
+    minutes=2,
+    test_minutes=1,
+    max_delay_s=0.6,
+    sweep_initial_std=(),
+    baselines=False,
+    curve_points=1,
+)
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    d = tmp_path_factory.mktemp("recs")
+    good = [example_recording(d / f"robot{s}.h5", n=600, seed=s) for s in (1, 2)]
+    bad = example_recording(d / "short.h5", n=60)  # too short to split: the pipeline raises
+    return good, bad
+
+
+@pytest.fixture(scope="module")
+def client():
+    with dask_client(workers=2) as c:
+        yield c
+
+
+# ----------------------------------------------------------------------------- parsing
+def test_lists_and_ranges():
+    assert parse_list("0-3,7,3", "--worlds", int) == (0, 1, 2, 3, 7)
+    assert parse_list("0.1, 0.3", "--delays") == (0.1, 0.3)
+    with pytest.raises(InvalidParameterError, match="--worlds: 'a' is not valid"):
+        parse_list("1,a", "--worlds", int)
+    with pytest.raises(InvalidParameterError, match="no values"):
+        parse_list(",", "--delays")
+
+
+def test_sets_are_typed_and_bad_ones_name_the_setting_and_the_choices():
+    sets = parse_sets(["grid=5x4,8x6", "size_scale=0.5,1", "horizon=auto,7"])
+    assert sets["grid"] == (Grid(4, 5), Grid(6, 8))
+    assert sets["size_scale"] == (0.5, 1.0) and sets["horizon"] == (None, 7)
+    assert parse_sets(["anticipators=credit+td,looming"])["anticipators"] == (
+        ("credit", "td"),
+        ("looming",),
+    )
+    with pytest.raises(InvalidParameterError, match="unknown setting 'colour'.*size_scale"):
+        parse_sets(["colour=red"])
+    with pytest.raises(InvalidParameterError, match="width takes an integer"):
+        parse_sets(["width=wide"])
+    with pytest.raises(InvalidParameterError, match="NAME=V1,V2"):
+        parse_sets(["width"])
+    # values are checked by the settings themselves, once per cell, before anything runs
+    with pytest.raises(InvalidParameterError, match="unknown flow method 'magic'; choose from"):
+        plan(FAST, worlds=(0,), sets=parse_sets(["flow_method=dis,magic"]))
+    with pytest.raises(InvalidParameterError, match="--worlds or --recordings"):
+        plan(FAST)
+
+
+def test_plan_is_the_cartesian_product_with_stable_distinct_keys(recordings):
+    cells = plan(FAST, worlds=(0, 1), delays=(0.1, 0.3), sets=parse_sets(["width=160,320"]))
+    assert len(cells) == 8 and len({c.key for c in cells}) == 8
+    c = cells[0]
+    assert c.settings.source == SimulatedWorld(0, width=160, actuation_delay_s=0.1)
+    assert c.labels == {"world": "0", "delay_s": 0.1, "width": "160"}
+    again = plan(FAST, worlds=(0, 1), delays=(0.1, 0.3), sets=parse_sets(["width=160,320"]))
+    assert [x.key for x in again] == [x.key for x in cells]
+    good, _ = recordings
+    rec = plan(FAST, recordings=good, sets=parse_sets(["covariance=full,block"]))
+    assert [c.labels["world"] for c in rec] == ["robot1", "robot1", "robot2", "robot2"]
+    assert rec[1].settings.model.covariance == "block"
+
+
+# ----------------------------------------------------------------------------- statistics
+def test_bootstrap_mean_against_an_independent_resample_and_the_normal_approximation():
+    rng = np.random.default_rng(7)
+    x = rng.normal(2.0, 1.0, 12)
+    got = bootstrap_mean(list(x), n_boot=4000)
+    # the same resample drawn one replicate at a time, summarised with a sort
+    draw = np.random.default_rng(BOOT_SEED)
+    means = sorted(
+        float(np.mean([x[i] for i in draw.integers(0, 12, size=12)])) for _ in range(4000)
+    )
+    lo = np.interp(0.025 * 3999, np.arange(4000), means)
+    hi = np.interp(0.975 * 3999, np.arange(4000), means)
+    assert got["mean"] == pytest.approx(x.mean())
+    assert got["ci95"] == pytest.approx([lo, hi])
+    # and close to mean +- 1.96 * sd / sqrt(n) (the plug-in sd the bootstrap estimates)
+    half = 1.96 * x.std() / np.sqrt(12)
+    assert got["ci95"][0] == pytest.approx(x.mean() - half, abs=0.15 * half)
+    assert got["ci95"][1] == pytest.approx(x.mean() + half, abs=0.15 * half)
+    assert got["min"] == x.min() and got["n"] == 12
+    assert bootstrap_mean([5.0])["ci95"] is None and bootstrap_mean([None])["mean"] is None
+
+
+def test_pooled_recall_is_warned_bumps_over_bumps_resampled_by_world():
+    recall = [1.0, 0.5, 0.0, None]
+    bumps = [2, 4, 2, 0]
+    got = bootstrap_ratio(recall, bumps, n_boot=3000)
+    assert got["pooled"] == pytest.approx((2 + 2 + 0) / 8)
+    assert got["events"] == 8 and got["n"] == 3 and got["min"] == 0.0
+    hits, n = np.array([2.0, 2.0, 0.0]), np.array([2.0, 4.0, 2.0])
+    draw = np.random.default_rng(BOOT_SEED)
+    ratios = []
+    for _ in range(3000):
+        i = draw.integers(0, 3, size=3)
+        ratios.append(sum(hits[i]) / sum(n[i]))
+    assert got["ci95"] == pytest.approx(list(np.quantile(ratios, [0.025, 0.975])))
+
+
+def test_summary_per_condition_with_the_stated_verdict_rule():
+    rows = []
+    for delay, gain in ((0.1, 0.2), (0.3, 0.0)):
+        for w, (red, n, rec) in enumerate(((0.5, 2, 1.0), (0.6, 0, None), (0.7, 4, 0.25))):
+            rows.append(
+                {
+                    "world": str(w),
+                    "delay_s": delay,
+                    "status": "ok",
+                    "reduction_with_action": red,
+                    "reduction_without_action": red - gain + 0.01 * w * (gain == 0) - 0.01,
+                    "delay_error_frames": -1 if w == 0 else 0,
+                    "n_bumps": n,
+                    "recall_at_1s": rec,
+                    "pr_auc_2s": rec,
+                }
+            )
+    rows.append({"world": "3", "delay_s": 0.1, "status": "failed"})
+    s = summarise(pd.DataFrame(rows), ["delay_s"], n_boot=500)
+    first, second = s["conditions"]
+    assert first["condition"] == {"delay_s": 0.1} and first["n_failed"] == 1
+    assert first["n_worlds"] == 3 and first["n_bumps"] == 6
+    m = first["metrics"]
+    assert m["reduction_with_action"]["mean"] == pytest.approx(0.6)
+    assert m["reduction_with_action"]["min"] == pytest.approx(0.5)
+    assert m["delay_abs_error_frames"]["mean"] == pytest.approx(1 / 3)
+    assert m["recall_at_1s"]["pooled"] == pytest.approx((2 * 1.0 + 4 * 0.25) / 6)
+    assert m["recall_at_1s"]["events"] == 6
+    assert first["action_verdict"] == "helps"  # gain 0.21 in every world: CI above 0
+    assert second["action_verdict"] == "undecided"
+    assert "lies above 0" in s["rule"]
+
+
+# ----------------------------------------------------------------------------- the engine
+def test_resume_and_a_failing_cell(tmp_path, recordings, client):
+    good, bad = recordings
+    out = tmp_path / "sweep"
+    first = run_sweep(out, base=FAST, recordings=[*good, bad], client=client)
+    assert first.ran == 3 and first.reused == 0
+    assert [r["labels"]["world"] for r in first.failed] == ["short"]
+    failed = out / CELLS / first.failed[0]["key"]
+    assert "Traceback" in (failed / ERROR_TXT).read_text()
+    assert "too few" in first.failed[0]["error"]
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["status"]) == ["ok", "ok", "failed"]
+    ok = table[table["status"] == "ok"]
+    assert (ok["delay_est_frames"].sub(6).abs() <= 1).all()
+    for col in (
+        "reduction_with_action",
+        "reduction_without_action",
+        "llr_with_action",
+        "recall_at_1s",
+        "false_alarms_per_min",
+        "pr_auc_2s",
+        "n_bumps",
+        "cell_wall_s",
+    ):
+        assert col in table.columns, col
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cells"]["failed"][0]["key"] == first.failed[0]["key"]
+    assert summary["conditions"][0]["n_worlds"] == 2
+    assert check_report(out / "report.html") == []
+    # again: the finished cells are reused (no pipeline runs), only the failed one is retried
+    start = time.perf_counter()
+    second = run_sweep(out, base=FAST, recordings=good, client=client, report=False)
+    assert second.reused == 2 and second.ran == 0
+    assert time.perf_counter() - start < 10
+    again = pd.read_parquet(out / "results.parquet")
+    same = ["key", "world", "reduction_with_action", "recall_at_1s", "cell_wall_s"]
+    pd.testing.assert_frame_equal(again[same], ok[same].reset_index(drop=True))
+    assert not list((out / CELLS).glob(".*"))  # no temporary folder is left
+
+
+def test_a_worker_killed_mid_cell_is_retried_and_nothing_half_written_is_read(tmp_path, recordings):
+    good, _ = recordings
+    out = tmp_path / "sweep"
+    cells_dir = out / CELLS
+    killed: list[int] = []
+
+    with dask_client(workers=1) as one:
+
+        def kill_when_running():
+            deadline = time.time() + 60
+            while time.time() < deadline and not killed:
+                if any(cells_dir.glob(".*.tmp-*")):  # a cell is being built
+                    (pid,) = one.run(os.getpid).values()
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                time.sleep(0.05)
+
+        killer = threading.Thread(target=kill_when_running)
+        killer.start()
+        result = run_sweep(out, base=FAST, recordings=good[:1], client=one, report=False)
+        killer.join()
+    assert killed, "the cell never started"
+    (record,) = result.records
+    assert record["status"] == "ok" and record["pid"] != killed[0]
+    assert read_cell(cells_dir / record["key"])["status"] == "ok"
+    assert not list(cells_dir.glob(".*"))
+
+
+def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
+    base = replace(
+        FAST,
+        source=SimulatedWorld(width=160, height=120),
+        minutes=1,
+        test_minutes=0.5,
+        align_minutes=1,
+    )
+    out = tmp_path / "sweep"
+    result = run_sweep(out, base=base, worlds=(0, 1), delays=(0.1, 0.3), workers=2)
+    assert not result.failed, result.failed
+    table = result.table()
+    assert len(table) == 4
+    assert sorted(table["delay_true_frames"]) == [1.5, 1.5, 4.5, 4.5]
+    assert set(table["world"]) == {"0", "1"} and set(table["source_width"]) == {160}
+    conds = result.summary["conditions"]
+    assert [c["condition"] for c in conds] == [{"delay_s": 0.1}, {"delay_s": 0.3}]
+    assert all(c["n_worlds"] == 2 for c in conds)
+    assert check_report(out / "report.html") == []
+    assert (out / "sweep_reduction_vs_delay.png").is_file()
+    _render_in_chromium(out / "report.html")
+
+
+def _render_in_chromium(report: Path) -> None:
+    """The report renders in headless Chromium (as tests/evaluation/test_report.py)."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        return
+    shot = report.with_name("shot.png")
+    with tempfile.TemporaryDirectory() as profile:
+        proc = subprocess.run(
+            [
+                chromium,
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                f"--user-data-dir={profile}",
+                f"--screenshot={shot}",
+                "--window-size=1200,2400",
+                report.as_uri(),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "HOME": profile},
+        )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000
