@@ -254,3 +254,30 @@ def test_imported_recording_without_flow_gets_flow_from_its_images(tmp_path):
     np.testing.assert_allclose(np.nanmedian(learn.rec.flow[1:, ..., 0]), -1.0, atol=0.15)
     assert learn.flow_ms_per_frame > 0
     assert test.frame_images.shape == (10, 48, 64, 3)
+
+
+def test_continuous_teleop_is_learnt_from_the_command_and_says_so(tmp_path):
+    """Commands at 0.8 of the five actions' speeds (teleop): "auto" takes the continuous
+    command (v, w), the alignment and the forecaster use it, and metrics.json says which."""
+    from flowahead.evaluation.metrics_json import read_metrics
+
+    src = example_recording(tmp_path / "teleop.h5", n=900, command_scale=0.8)
+    matched = (Recording.load(src).action >= 0).mean()
+    assert 0.3 < matched < 0.9  # only the stops still match an action: below the 90% rule
+    s = RunSettings.resolve(
+        recording=src,
+        minutes=2.0,
+        test_minutes=1.0,
+        max_delay_s=0.6,
+        sweep_initial_std=(),
+        baselines=False,
+        curve_points=2,
+    )
+    assert s.model.action_encoding == "auto"
+    result = run(s, tmp_path / "run")
+    assert result.settings.model.action_encoding == "command"
+    assert read_metrics(tmp_path / "run" / "metrics.json")["prediction"]["action_encoding"] == (
+        "command"
+    )
+    assert abs(result.alignment.best_frames - 6) <= 1
+    assert result.with_action.relative_reduction > result.without_action.relative_reduction

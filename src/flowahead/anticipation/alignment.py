@@ -184,6 +184,7 @@ def estimate_delay(
     novelty_level: float = 1e-3,
     skip_s: float = 15.0,
     block_frames: int = 1,
+    action_encoding: str = "onehot",
     progress: bool = True,
 ) -> DelayEstimate:
     """Estimate the action-to-flow delay of a Recording by maximum likelihood.
@@ -207,6 +208,9 @@ def estimate_delay(
     block_frames : int
         Scoring block of the prequential likelihood (1: strict; see
         prequential_log_likelihood).
+    action_encoding : {"onehot", "command"}
+        How the action enters the models: one-hot of the five actions, or the continuous
+        command (v, w) (teleop).
     progress : bool
         Show a progress bar over candidates.
 
@@ -243,7 +247,9 @@ def estimate_delay(
     scores = np.empty(cand.size)
     for i in track(range(cand.size), "aligning") if progress else range(cand.size):
         d = cand[i]
-        act = encode_action(recording.action[t - 1 - d], recording.command[t - 1 - d], "onehot")
+        act = encode_action(
+            recording.action[t - 1 - d], recording.command[t - 1 - d], action_encoding
+        )
         act = act / np.maximum(act.std(axis=0), 0.2)  # features.FeatureScaler's rule
         x = np.concatenate([*state, act], axis=1)
         scores[i] = prequential_log_likelihood(

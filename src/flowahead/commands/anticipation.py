@@ -53,13 +53,27 @@ def plot_alignment(estimate, path: Path) -> Path:
     return path
 
 
-def _align(rec, max_delay_s: float, flow_stream: str, progress: bool):
+def _encoding(rec, action: str) -> str:
+    """The action encoding, "auto" resolved for the Recording's commands (and said)."""
+    from flowahead.evaluation.settings import ModelSettings
+
+    model = ModelSettings(action_encoding=action)
+    model.validate()
+    chosen = model.for_commands(rec.command).action_encoding
+    if action == "auto":
+        _console.print(f"action encoding: {chosen} (auto)")
+    return chosen
+
+
+def _align(rec, max_delay_s: float, flow_stream: str, progress: bool, encoding: str):
     from flowahead.anticipation.alignment import candidate_delays, estimate_delay
 
     if flow_stream not in ("flow", "flow_gt"):
         raise InvalidParameterError(f"--flow-stream must be flow or flow_gt, got {flow_stream!r}")
     candidates = candidate_delays(max_delay_s, rec.rate_hz)
-    return estimate_delay(rec, candidates, flow_stream=flow_stream, progress=progress)
+    return estimate_delay(
+        rec, candidates, flow_stream=flow_stream, action_encoding=encoding, progress=progress
+    )
 
 
 def _split(rec, test_minutes: float):
@@ -77,6 +91,10 @@ def _split(rec, test_minutes: float):
     return rec.slice(0, cut), rec.slice(cut, rec.n_frames)
 
 
+ACTION_HELP = (
+    "Action encoding: auto (one-hot when 90% of frames command one of the five actions, "
+    "else the continuous command), onehot or command."
+)
 PREDICTION_COLUMNS = {
     "AEPE": "aepe",
     "AEPE naive": "aepe_naive",
@@ -127,10 +145,11 @@ def register(app: typer.Typer) -> None:
         plot: Path | None = typer.Option(
             None, help="PNG of the curve (default: <recording>.alignment.png)."
         ),
+        action: str = typer.Option("auto", help=ACTION_HELP),
     ) -> None:
         """Estimate the delay between action and flow by maximum likelihood."""
         rec = _load(recording)
-        est = _align(rec, max_delay_s, flow_stream, progress=True)
+        est = _align(rec, max_delay_s, flow_stream, True, _encoding(rec, action))
         table = Table(title=f"delay log-likelihood, {recording.name}")
         table.add_column("delay (frames)", justify="right")
         table.add_column("delay (s)", justify="right")
@@ -154,7 +173,7 @@ def register(app: typer.Typer) -> None:
         recording: Path = typer.Argument(..., help="Recording (HDF5) with flow."),
         out: Path = typer.Option(..., "--out", help="Model file to write (.npz)."),
         horizon: str = typer.Option("auto", help="T in frames, or 'auto' (estimated delay)."),
-        action: str = typer.Option("onehot", help="Action encoding: onehot or command."),
+        action: str = typer.Option("auto", help=ACTION_HELP),
         covariance: str = typer.Option("full", help="full or block (the paper)."),
         mode: str = typer.Option("mean", help="mean (regression) or map (the paper)."),
         novelty_level: float = typer.Option(1e-3, help="Chi-square novelty level beta."),
@@ -173,7 +192,8 @@ def register(app: typer.Typer) -> None:
 
         rec = _load(recording)
         train, _ = _split(rec, test_minutes)
-        model_settings = ModelSettings(action, covariance, mode, novelty_level, size_scale)
+        encoding = _encoding(train, action)
+        model_settings = ModelSettings(encoding, covariance, mode, novelty_level, size_scale)
         model_settings.validate()  # refuse bad options before the (long) alignment
         settings = replace(RunSettings(), grid=rec.grid, model=model_settings)
 
@@ -181,7 +201,7 @@ def register(app: typer.Typer) -> None:
             return make_forecaster(settings, steps)
 
         if horizon == "auto":
-            est = _align(train, max_delay_s, "flow", progress=True)
+            est = _align(train, max_delay_s, "flow", True, encoding)
             steps = est.horizon_frames
             _console.print(f"estimated delay {est.best_frames} frames -> horizon T = {steps}")
         else:
@@ -250,7 +270,9 @@ def register(app: typer.Typer) -> None:
                 f"holds {n_pairs}: it has seen the test frames (learn with --test-minutes "
                 f"{test_minutes:g}, or give --test)"
             )
-        est = _align(train, max_delay_s, "flow", progress=True)
+        # the model's own encoding ("none" never: evaluate needs the model with action)
+        encoding = fc.spec.action_encoding if fc.spec.action_encoding != "none" else "onehot"
+        est = _align(train, max_delay_s, "flow", True, encoding)
         metrics = evaluate_model(
             fc,
             train,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowahead.io.actions import ACTION_COMMANDS
+from flowahead.io.actions import ACTION_COMMANDS, matches_actions
 from flowahead.io.recording import RecordingWriter
 
 
@@ -25,6 +25,7 @@ def example_recording(
     rate_hz: float = 15.0,
     delay: int = 6,
     bumps: bool = True,
+    command_scale: float = 1.0,
     seed: int = 3,
 ) -> Path:
     """Write the example Recording (64x48 images, a 4x5 flow grid) and return its path.
@@ -34,10 +35,14 @@ def example_recording(
     >>> rec = Recording.load(example_recording(Path(tempfile.mkdtemp()) / "robot.h5", n=300))
     >>> rec.n_frames, rec.grid, int(rec.bump.sum())
     (300, Grid(rows=4, cols=5), 2)
+
+    ``command_scale`` other than 1 makes the commands continuous (teleop at other speeds
+    than the five actions'): their ``action`` is then -1.
     """
     rng = np.random.default_rng(seed)
     action = np.repeat(rng.choice([0, 1, 3], n // 45 + 1), 45)[:n].astype(np.int8)
-    command = ACTION_COMMANDS[action]
+    command = ACTION_COMMANDS[action] * np.float32(command_scale)
+    action = np.where(matches_actions(command), action, -1).astype(np.int8)
     lag = delay + 1
     forward = np.concatenate([np.zeros(lag), command[:-lag, 0]])
     turn = np.concatenate([np.zeros(lag), command[:-lag, 1]])

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +77,8 @@ def run(settings: RunSettings, out: str | Path, *, report: bool = False) -> RunR
             raise FlowaheadError(f"{name} run has no flow")
     inputs = built[-2:] if settings.simulated else built[-1:]
     L, H = learn.rec, test.rec
+    # "auto": one-hot actions only where the learning run commands the five actions
+    settings = replace(settings, model=settings.model.for_commands(L.command))
 
     def stage(name: str, params: dict, fn, more=()) -> Stage:
         st = cache.run(name, params, fn, inputs=[*inputs, *more])

@@ -573,6 +573,7 @@ def evaluate_model(
     return {
         "prediction": {
             "horizon_frames": model.horizon,
+            "action_encoding": model.spec.action_encoding,
             "with_action": score_trace(trace, test).to_metrics(),
             "without_action": scores_without.to_metrics(),
         },

@@ -18,7 +18,7 @@ from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES
 from flowahead.errors import InvalidParameterError, RecordingNotFoundError
 from flowahead.grid import DEFAULT_GRID, Grid
 
-ACTION_ENCODINGS = ("onehot", "command")
+ACTION_ENCODINGS = ("auto", "onehot", "command")
 COVARIANCES = ("full", "block")
 MODES = ("mean", "map")
 
@@ -86,11 +86,14 @@ Source = SimulatedWorld | RecordingSource
 class ModelSettings:
     """The forecaster "with action" (its twin without action differs only in that).
 
-    ``size_scale`` multiplies the data-chosen initial width of new components (the model
-    size knob); ``novelty_level`` is the chi-square novelty test's beta.
+    ``action_encoding`` "auto" (the default) becomes "onehot" when at least 90% of the
+    learning frames command one of the five actions, else "command" (continuous teleop):
+    see :meth:`for_commands`. ``size_scale`` multiplies the data-chosen initial width of new
+    components (the model size knob); ``novelty_level`` is the chi-square novelty test's
+    beta.
     """
 
-    action_encoding: str = "onehot"
+    action_encoding: str = "auto"
     covariance: str = "full"
     mode: str = "mean"
     novelty_level: float = 1e-3
@@ -106,8 +109,18 @@ class ModelSettings:
             )
         _positive("size scale", self.size_scale)
 
+    def for_commands(self, command: Any) -> ModelSettings:
+        """These settings with "auto" resolved for a run's commanded (v, w)."""
+        if self.action_encoding != "auto":
+            return self
+        from flowahead.io.actions import choose_action_encoding
+
+        return replace(self, action_encoding=choose_action_encoding(command))
+
     def forecaster_options(self, *, with_action: bool = True) -> dict[str, Any]:
         """FlowForecaster keyword arguments (action_encoding "none" without action)."""
+        if with_action and self.action_encoding == "auto":
+            raise InvalidParameterError("action encoding 'auto' must be resolved first")
         return {
             "action_encoding": self.action_encoding if with_action else "none",
             "covariance": self.covariance,

@@ -57,6 +57,7 @@ def align_params(s: RunSettings) -> dict[str, Any]:
         "align_minutes": s.align_minutes,
         "max_delay_s": s.max_delay_s,
         "n_modes": ALIGN_FLOW_MODES,
+        "action_encoding": s.model.action_encoding,
         "v": code_version(),
     }
 
@@ -68,6 +69,7 @@ def align_recording(learn: Recording, s: RunSettings, *, progress: bool = True) 
         learn.slice(0, n),
         candidates=candidate_delays(s.max_delay_s, learn.rate_hz),
         n_modes=ALIGN_FLOW_MODES,
+        action_encoding=s.model.action_encoding,
         progress=progress,
     )
     return Alignment(

@@ -26,3 +26,38 @@ def action_from_command(v: float, w: float, *, tol: float = 1e-3) -> int:
     diff = np.abs(ACTION_COMMANDS - np.array([v, w], dtype=np.float32)).max(axis=1)
     best = int(np.argmin(diff))
     return best if diff[best] <= tol else -1
+
+
+ACTION_TOLERANCE = 0.05
+"""A command matches a discrete action when each component lies within this share of the
+configured speed (0.015 m/s, 0.03 rad/s) of the action's command."""
+
+ONEHOT_SHARE = 0.9
+"""The share of frames that must match a discrete action for the one-hot encoding."""
+
+
+def matches_actions(command: np.ndarray, tol: float = ACTION_TOLERANCE) -> np.ndarray:
+    """(N,) whether each commanded (v, w) is one of the five actions within ``tol`` of the
+    configured speeds (NaN commands match nothing).
+
+    >>> matches_actions(np.array([[0.3, 0.0], [0.29, 0.01], [0.2, 0.3]])).tolist()
+    [True, True, False]
+    """
+    cmd = np.asarray(command, dtype=np.float64).reshape(-1, 2)
+    scale = np.array([LINEAR_SPEED, ANGULAR_SPEED])
+    diff = np.abs(cmd[:, None, :] - ACTION_COMMANDS[None].astype(np.float64)) / scale
+    with np.errstate(invalid="ignore"):
+        return np.any(np.all(diff <= tol + 1e-9, axis=2), axis=1)
+
+
+def choose_action_encoding(command: np.ndarray) -> str:
+    """``"onehot"`` when at least :data:`ONEHOT_SHARE` of the frames command one of the five
+    actions (:func:`matches_actions`), else ``"command"`` (continuous teleop).
+
+    >>> choose_action_encoding(np.tile([[0.3, 0.0]], (10, 1)))
+    'onehot'
+    >>> choose_action_encoding(np.random.default_rng(0).uniform(-0.3, 0.3, (10, 2)))
+    'command'
+    """
+    ok = matches_actions(command)
+    return "onehot" if ok.size and ok.mean() >= ONEHOT_SHARE else "command"
