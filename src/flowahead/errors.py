@@ -32,6 +32,10 @@ class BagError(FlowaheadError, ValueError):
     """A ROS bag cannot be imported (missing topic, unknown encoding, truncated file)."""
 
 
+class TubError(FlowaheadError, ValueError):
+    """A donkeycar tub cannot be imported (missing manifest, bad catalog line, missing image)."""
+
+
 class InputNotFoundError(FlowaheadError, FileNotFoundError):
     """An input file (an image, a ``.flo`` file, a model) does not exist; the message names it.
 

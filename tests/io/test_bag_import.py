@@ -149,6 +149,8 @@ def test_attributes_name_sources_and_intrinsics(imported):
     assert a["bump_topic"] == "/mobile_base/events/bumper"
     assert a["image_topic"].startswith("/camera/rgb/image_raw")
     assert "missing_streams" not in a
+    fmt = "ros1" if bag.suffix == ".bag" else "mcap" if any(bag.glob("*.mcap")) else "ros2-sqlite3"
+    assert (a["source_format"], a["bump_source"]) == (fmt, "bumper")
 
 
 def test_rate_resamples_by_zero_order_hold(tmp_path):
@@ -248,6 +250,7 @@ def test_camera_info_scaled_to_a_resized_image_stream(tmp_path):
     assert (rec.attrs["fx"], rec.attrs["fy"]) == (30.0, 31.0)
     assert (rec.attrs["cx"], rec.attrs["cy"]) == (15.5, 11.5)  # centre stays the centre
     assert "scaled from 64x48" in rec.attrs["intrinsics_source"]
+    assert (rec.attrs["source_format"], rec.attrs["bump_source"]) == ("ros2-sqlite3", "none")
 
 
 def test_uncalibrated_camera_info_falls_back_to_the_default(tmp_path):
@@ -301,6 +304,7 @@ def test_compressed_bags_import_like_plain_ones(fmt, compression, tmp_path):
     a = Recording.load(import_bags([packed], tmp_path / "a.h5"), images=True)
     b = Recording.load(import_bags([plain], tmp_path / "b.h5"), images=True)
     assert_same_streams(a, b)
+    assert a.attrs["source_format"] == b.attrs["source_format"] != "unknown"
 
 
 def test_rate_above_the_image_rate_repeats_frames_and_warns(tmp_path):

@@ -1,4 +1,4 @@
-"""Recordings (HDF5) and ROS bag import."""
+"""Recordings (HDF5), ROS bag and donkeycar tub import."""
 
 from flowahead.io.actions import (
     ACTION_COMMANDS,
@@ -8,6 +8,7 @@ from flowahead.io.actions import (
     action_from_command,
 )
 from flowahead.io.recording import Recording, RecordingWriter, add_streams
+from flowahead.io.tubs import import_tub
 
 __all__ = [
     "ACTION_COMMANDS",
@@ -18,4 +19,5 @@ __all__ = [
     "RecordingWriter",
     "action_from_command",
     "add_streams",
+    "import_tub",
 ]

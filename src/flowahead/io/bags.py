@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import warnings
 from collections.abc import Sequence
 from itertools import islice
@@ -176,6 +177,32 @@ def _write_frames(
                 )
 
 
+_MAGIC = ((b"#ROSBAG", "ros1"), (b"SQLite format 3", "ros2-sqlite3"), (b"\x89MCAP", "mcap"))
+
+
+def bag_format(path: Path) -> str:
+    """The bag's format: "ros1", "ros2-sqlite3" or "mcap" ("unknown" when not recognised).
+
+    A ROS2 folder's metadata.yaml names its storage; files are known by their first bytes.
+    """
+    meta = path / "metadata.yaml"
+    if meta.is_file():
+        found = re.search(r"storage_identifier:\s*['\"]?(\w+)", meta.read_text(errors="replace"))
+        if found and found.group(1) in ("sqlite3", "mcap"):
+            return {"sqlite3": "ros2-sqlite3", "mcap": "mcap"}[found.group(1)]
+    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        try:
+            with file.open("rb") as f:
+                head = f.read(16)
+        except OSError:
+            continue
+        for magic, name in _MAGIC:
+            if head.startswith(magic):
+                return name
+    return "unknown"
+
+
 def _attributes(
     scan: Scan,
     topics: BagTopics,
@@ -207,6 +234,9 @@ def _attributes(
         "height": height,
         **_intrinsics(scan, topics, width, height),
         "source_bags": [str(p) for p in paths],
+        # split pieces may mix formats: "ros1+mcap"
+        "source_format": "+".join(dict.fromkeys(bag_format(p) for p in paths)),
+        "bump_source": "bumper" if topics.bump is not None else "none",
         "image_encoding": encoding,
         "clock": clock,
         "header_stamped_topics": stamped or None,  # None: attribute left out
