@@ -217,6 +217,21 @@ def test_resume_and_a_failing_cell(tmp_path, recordings, client):
     assert not list((out / CELLS).glob(".*"))  # no temporary folder is left
 
 
+def test_cells_that_differ_only_in_the_model_share_their_data(tmp_path, recordings, client):
+    good, _ = recordings
+    out = tmp_path / "sweep"
+    sets = parse_sets(["size_scale=0.5,1"])
+    result = run_sweep(out, base=FAST, recordings=good[:1], sets=sets, client=client, report=False)
+    assert [r["status"] for r in result.records] == ["ok", "ok"]
+    assert [r["metrics"]["data_reused"] for r in result.records] == [True, True]
+    (stage,) = (out / "data").glob("data-import-*")
+    shared = stage / "learn" / "run.h5"
+    for r in result.records:
+        (linked,) = (out / CELLS / r["key"] / "cache").glob("data-import-*/learn/run.h5")
+        assert os.path.samefile(linked, shared)
+    assert result.summary["condition_columns"] == ["size_scale"]
+
+
 def test_a_worker_killed_mid_cell_is_retried_and_nothing_half_written_is_read(tmp_path, recordings):
     good, _ = recordings
     out = tmp_path / "sweep"

@@ -10,9 +10,12 @@ threads 1, bound to 127.0.0.1, closed by the sweep), or on an existing cluster
 (``scheduler="tcp://host:8786"`` or ``DASK_SCHEDULER_ADDRESS``). A cell's folder is
 ``DIR/cells/KEY`` (KEY from its settings and the code version): the pipeline runs in a
 hidden temporary folder beside it, which is renamed into place only when complete, so a
-folder under ``cells/`` is always whole. A finished cell is skipped by the next sweep; a
-cell that raises is recorded (``error.txt``, its traceback) and the others go on; a worker
-killed mid-cell makes Dask run the cell again elsewhere.
+folder under ``cells/`` is always whole. Cells that differ only in settings the data do not
+depend on (the model, the anticipators, the horizon...) share one simulation (or import):
+it is built once as a task of its own in ``DIR/data`` and hard-linked into their caches.
+A finished cell is skipped by the next sweep; a cell that raises is recorded
+(``error.txt``, its traceback) and the others go on; a worker killed mid-cell makes Dask
+run the cell again elsewhere.
 
 The outputs: ``DIR/results.parquet`` (one row per cell: its settings and every metric),
 ``DIR/summary.json`` (per condition: means with 95% bootstrap CIs over worlds, pooled
@@ -31,6 +34,7 @@ import shutil
 import time
 import traceback
 import uuid
+from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -48,6 +52,7 @@ from flowahead.grid import Grid
 
 CELLS = "cells"
 CELL_JSON = "cell.json"
+DATA = "data"
 ERROR_TXT = "error.txt"
 RESULTS_PARQUET = "results.parquet"
 SUMMARY_JSON = "summary.json"
@@ -284,6 +289,7 @@ def result_row(result: Any) -> dict[str, Any]:
         for k in ("recall_at_1s", "false_alarms_per_min", "pr_auc_2s", "median_lead_s"):
             row[f"{name}_{k}"] = getattr(c, k)
     row["flow_aepe_vs_ground_truth"] = result.flow_aepe_vs_ground_truth
+    row["data_reused"] = all(st.reused for st in result.stages if st.name.startswith("data-"))
     row["pipeline_wall_s"] = result.wall_s
     return row
 
@@ -310,12 +316,55 @@ def _set_worker_environment() -> None:
         threadpool_limits(1)
 
 
-def run_cell(settings_dict: dict[str, Any], cells_dir: str, key: str) -> dict[str, Any]:
+def data_group(settings: RunSettings) -> str:
+    """What a cell's data stages depend on: cells equal in it share one simulation."""
+    d = settings.to_dict()
+    keep = ("source", "minutes", "test_minutes", "flow_method", "grid", "frame_every")
+    return json.dumps({k: d[k] for k in keep}, sort_keys=True)
+
+
+def build_data(settings_dict: dict[str, Any], data_dir: str) -> list[str] | None:
+    """Build (or find) a cell's data stages in the shared cache ``data_dir`` on a worker.
+
+    Returns their folder names there, or None when they cannot be built: the cells that
+    wait for them then build their own and record the error themselves.
+    """
+    _set_worker_environment()
+    from flowahead.evaluation.cache import StageCache
+    from flowahead.evaluation.data import data_stages
+
+    built: list[Any] = []
+    try:
+        data_stages(StageCache(data_dir), RunSettings.from_dict(settings_dict), built)
+    except Exception:
+        return None
+    return [st.path.name for st in built]
+
+
+def _link_stages(data_dir: str, names: Sequence[str], cache: Path) -> None:
+    """Hard-link finished data stages into a cell's stage cache (copies across devices)."""
+    for name in names:
+        src, dst = Path(data_dir) / name, cache / name
+        try:
+            shutil.copytree(src, dst, copy_function=os.link)
+        except OSError:
+            shutil.rmtree(dst, ignore_errors=True)
+            shutil.copytree(src, dst)
+
+
+def run_cell(
+    settings_dict: dict[str, Any],
+    cells_dir: str,
+    key: str,
+    data: Sequence[str] | None = None,
+    data_dir: str | None = None,
+) -> dict[str, Any]:
     """Run one cell on a worker and move its folder into ``cells_dir/key``.
 
-    Returns the cell record (also written as cell.json): status "ok" with its metrics, or
-    "failed" with the error's last line (the traceback is in error.txt). A finished cell
-    already there is returned as it is.
+    ``data``: the names of data stages under ``data_dir`` (:func:`build_data`) that this
+    cell reuses instead of simulating again. Returns the cell record (also written as
+    cell.json): status "ok" with its metrics, or "failed" with the error's last line (the
+    traceback is in error.txt). A finished cell already there is returned as it is.
     """
     _set_worker_environment()
     final = Path(cells_dir) / key
@@ -334,6 +383,8 @@ def run_cell(settings_dict: dict[str, Any], cells_dir: str, key: str) -> dict[st
     try:
         from flowahead.evaluation.pipeline import run
 
+        if data and data_dir:
+            _link_stages(data_dir, data, tmp / "cache")
         result = run(RunSettings.from_dict(settings_dict), tmp)
         record |= {"status": "ok", "metrics": result_row(result), "error": None}
     except Exception as exc:
@@ -495,11 +546,13 @@ def run_sweep(
     reused = len(records)
     if todo:
         _clean_temporaries(cells_dir)
+        count = Counter(data_group(c.settings) for c in cells)
+        args = (todo, cells_dir, retries, reused, {g for g, n in count.items() if n > 1})
         if client is not None:
-            records |= _run_cells(client, todo, cells_dir, retries, reused, len(cells))
+            records |= _run_cells(client, *args, len(cells))
         else:
             with dask_client(workers, scheduler) as own:
-                records |= _run_cells(own, todo, cells_dir, retries, reused, len(cells))
+                records |= _run_cells(own, *args, len(cells))
         _clean_temporaries(cells_dir)
     ordered = [_with_labels(records[c.key], c) for c in cells if c.key in records]
     result = SweepResult(out, ordered, reused=reused, ran=len(todo))
@@ -518,19 +571,47 @@ def _with_labels(record: dict[str, Any], cell: Cell) -> dict[str, Any]:
 
 
 def _run_cells(
-    client: Any, todo: Sequence[Cell], cells_dir: Path, retries: int, done: int, total: int
+    client: Any,
+    todo: Sequence[Cell],
+    cells_dir: Path,
+    retries: int,
+    done: int,
+    shared_groups: set[str],
+    total: int,
 ) -> dict[str, dict[str, Any]]:
-    """Submit the cells, follow them with a progress bar, return their records."""
+    """Submit the cells, follow them with a progress bar, return their records.
+
+    The data of the cells in ``shared_groups`` (groups of :func:`data_group` with several
+    cells in the sweep) are built once, in DIR/data, and linked into each of them.
+    """
     from distributed import wait
 
     from flowahead.progress import make_progress
 
+    groups: dict[str, list[Cell]] = {}
+    for c in todo:
+        groups.setdefault(data_group(c.settings), []).append(c)
+    groups = {g: cs for g, cs in groups.items() if g in shared_groups}
+    data_dir = str((cells_dir.parent / DATA).resolve())
+    shared = {
+        g: client.submit(
+            build_data,
+            cs[0].settings.to_dict(),
+            data_dir,
+            key=f"flowahead-data-{cs[0].key}",
+            retries=retries,
+            pure=False,
+        )
+        for g, cs in groups.items()
+    }
     futures = {
         client.submit(
             run_cell,
             c.settings.to_dict(),
             str(cells_dir.resolve()),
             c.key,
+            shared.get(data_group(c.settings)),
+            data_dir,
             key=f"flowahead-cell-{c.key}",
             retries=retries,
             pure=False,
@@ -566,7 +647,7 @@ def _run_cells(
                 running = _running(client, len(pending))
                 progress.update(task, description=f"sweep: {running} running, {failed} failed")
     except BaseException:
-        client.cancel(list(pending), force=True)
+        client.cancel([*pending, *shared.values()], force=True)
         raise
     return records
 
