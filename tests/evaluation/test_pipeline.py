@@ -281,3 +281,32 @@ def test_continuous_teleop_is_learnt_from_the_command_and_says_so(tmp_path):
     )
     assert abs(result.alignment.best_frames - 6) <= 1
     assert result.with_action.relative_reduction > result.without_action.relative_reduction
+
+
+def test_teleop_without_bumper_or_odometry_runs_and_the_report_says_what_is_absent(tmp_path):
+    """A real RC car's shape: continuous commands, no wheel odometry, no bumper. The model
+    learns from flow and command (the unknown velocity is left out of X), the collision
+    parts say there was nothing to anticipate, and the report names each absent figure."""
+    from flowahead.evaluation.report import check_report
+
+    src = example_recording(
+        tmp_path / "rc.h5", n=900, bumps=False, odometry=False, command_scale=0.8
+    )
+    s = RunSettings.resolve(
+        recording=src,
+        minutes=2.0,
+        test_minutes=1.0,
+        max_delay_s=0.6,
+        curve_points=2,
+        sweep_initial_std=(),
+        baselines=False,
+    )
+    result = run(s, tmp_path / "run", report=True)
+    assert result.settings.model.use_velocity is False
+    assert result.settings.model.action_encoding == "command"
+    assert result.with_action.n_components > 0  # learnt, although velocity is NaN throughout
+    assert result.main.n_bumps == 0 and result.main.recall_at_1s is None
+    page = (tmp_path / "run" / "report.html").read_text()
+    assert check_report(tmp_path / "run" / "report.html") == []
+    assert page.count("no collision events in this recording") >= 2  # paper table, figure 6
+    assert "no wheel odometry" in page and "model-size sweep was not run" in page

@@ -195,6 +195,7 @@ class LoomingFeatures:
         vel = np.asarray(velocity, dtype=np.float64).ravel()
         bins = np.zeros(len(EXPANSION_BINS) + 1)
         bins[int(np.searchsorted(EXPANSION_BINS, upper))] = 1.0
+        vel = np.nan_to_num(vel)  # no wheel odometry: speed and turn rate read as unknown 0
         speed = float(vel[0]) if vel.size else 0.0
         turn = abs(float(vel[1])) if vel.size > 1 else 0.0
         parts = [smooth, [upper, trend, speed, turn], bins]

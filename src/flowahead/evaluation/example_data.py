@@ -26,6 +26,7 @@ def example_recording(
     delay: int = 6,
     bumps: bool = True,
     command_scale: float = 1.0,
+    odometry: bool = True,
     seed: int = 3,
 ) -> Path:
     """Write the example Recording (64x48 images, a 4x5 flow grid) and return its path.
@@ -37,7 +38,8 @@ def example_recording(
     (300, Grid(rows=4, cols=5), 2)
 
     ``command_scale`` other than 1 makes the commands continuous (teleop at other speeds
-    than the five actions'): their ``action`` is then -1.
+    than the five actions'): their ``action`` is then -1. Without ``odometry`` the measured
+    velocity is unknown (NaN), as on a robot without wheel encoders.
     """
     rng = np.random.default_rng(seed)
     action = np.repeat(rng.choice([0, 1, 3], n // 45 + 1), 45)[:n].astype(np.int8)
@@ -67,7 +69,7 @@ def example_recording(
                 time=i / rate_hz,
                 action=action[i],
                 command=command[i],
-                velocity=command[i],
+                velocity=command[i] if odometry else np.full(2, np.nan, np.float32),
                 bump=bumps and (i % 300) in (290, 291),
                 flow=flow[i],
                 image=np.full((48, 64, 3), i % 256, np.uint8),

@@ -77,8 +77,9 @@ def run(settings: RunSettings, out: str | Path, *, report: bool = False) -> RunR
             raise FlowaheadError(f"{name} run has no flow")
     inputs = built[-2:] if settings.simulated else built[-1:]
     L, H = learn.rec, test.rec
-    # "auto": one-hot actions only where the learning run commands the five actions
-    settings = replace(settings, model=settings.model.for_commands(L.command))
+    # "auto": one-hot actions only where the learning run commands the five actions; the
+    # velocity only where it was measured
+    settings = replace(settings, model=settings.model.for_recording(L))
 
     def stage(name: str, params: dict, fn, more=()) -> Stage:
         st = cache.run(name, params, fn, inputs=[*inputs, *more])

@@ -77,12 +77,17 @@ def check_report(path: str | os.PathLike[str]) -> list[str]:
 # ----------------------------------------------------------------------------- figures
 @dataclass(frozen=True)
 class FigureSpec:
-    """One report figure: file name, heading, caption and how to draw it (None = skip)."""
+    """One report figure: file name, heading, caption, how to draw it (None = skip) and
+    why it is absent when it is skipped (the report says so)."""
 
     filename: str
     heading: str
     caption: str
     draw: Callable[[RunResult, FigureData, dict[str, np.ndarray]], Figure | None]
+    absent: str | Callable[[RunResult, FigureData], str] = "this run saved nothing it needs"
+
+
+NO_EVENTS = "no collision events in this recording"
 
 
 def _cells(arrays: dict[str, np.ndarray]) -> np.ndarray:
@@ -158,7 +163,7 @@ def _fig_llr(result, figs, arrays):
 
 
 def _fig_collision(result, figs, arrays):
-    if not any(k.startswith("signal_") for k in arrays):
+    if not any(k.startswith("signal_") for k in arrays) or not result.main.n_bumps:
         return None
     t = arrays["time_test"]
     bump = np.asarray(arrays["bump_test"], int)
@@ -206,6 +211,8 @@ def _fig_learning(result, figs, arrays):
 def _fig_path(result, figs, arrays):
     if figs.topdown_images or "velocity_learn" not in arrays:
         return None
+    if not np.isfinite(arrays["velocity_learn"]).any():
+        return None  # no wheel odometry
     xy = F.integrate_odometry(arrays["velocity_learn"], result.rate_hz)
     bumps = np.flatnonzero(np.diff(np.asarray(arrays["bump_learn"], int), prepend=0) > 0)
     return F.path_figure(xy, bumps, title="Path of the learning run, from wheel odometry")
@@ -238,6 +245,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "with the flow. Bottom: data log-likelihood of a model learnt with each candidate "
         "delay; its maximum is the estimate, the dashed line the true actuation delay.",
         _fig_alignment,
+        "no alignment curve was saved",
     ),
     FigureSpec(
         "fig4_reduction_vs_components.png",
@@ -248,6 +256,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "of each line is the main model, whose spread is chosen from the data. "
         "Above zero beats the naive predictor OF_{t+T} = OF_t.",
         _fig_reduction,
+        "the model-size sweep was not run (no sweep sizes in the settings)",
     ),
     FigureSpec(
         "fig5_likelihood_ratio.png",
@@ -257,6 +266,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "explains the future better. Where the median rises while the mean falls, larger "
         "models explain the typical frame better but are overconfident on a few.",
         _fig_llr,
+        "the model-size sweep was not run (no sweep sizes in the settings)",
     ),
     FigureSpec(
         "fig6_collision.png",
@@ -267,6 +277,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "forecast T frames ahead), with bumps as red lines. Middle: observed vertical "
         "floor flow and the flow predicted T frames earlier. Bottom: the action driven.",
         _fig_collision,
+        lambda r, f: NO_EVENTS if not r.main.n_bumps else "no anticipator signal was saved",
     ),
     FigureSpec(
         "fig7_frames.png",
@@ -275,6 +286,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "that frame (white, wide) and the flow the model predicted for it T frames earlier "
         "(cyan, narrow), magnified for visibility.",
         _fig_frames,
+        "no camera frames were kept (the recording has no image stream)",
     ),
     FigureSpec(
         "fig8_learning_curve.png",
@@ -282,6 +294,7 @@ FIGURES: tuple[FigureSpec, ...] = (
         "Relative AEPE reduction on the held-out run after learning the first minutes of "
         "the learning run: how fast experience pays off.",
         _fig_learning,
+        "no learning-curve checkpoints were saved",
     ),
     FigureSpec(
         "fig9_path.png",
@@ -289,6 +302,11 @@ FIGURES: tuple[FigureSpec, ...] = (
         "Path of the learning run integrated from the wheel odometry, bumps marked "
         "(the room layout is unknown for imported recordings).",
         _fig_path,
+        lambda r, f: (
+            "the simulator's top-down maps are shown instead"
+            if f.topdown_images
+            else "the recording has no wheel odometry (velocity unknown)"
+        ),
     ),
 )
 
@@ -353,7 +371,9 @@ def paper_comparison_rows(metrics: Mapping[str, Any]) -> list[list[Any]]:
         [
             "Collisions anticipated",
             "1 to 2 s ahead",
-            f"median lead {_fmt(lead)} s, recall at 1 s {_fmt(col.get('recall_at_1s'))}",
+            f"median lead {_fmt(lead)} s, recall at 1 s {_fmt(col.get('recall_at_1s'))}"
+            if col.get("n_bumps")
+            else NO_EVENTS,
             _verdict(None if not col.get("n_bumps") else (lead is not None and lead >= 0.8)),
         ],
         [
@@ -524,6 +544,14 @@ def render_html(
     parts.append("<h2>Figures</h2>")
     for spec, png in drawn:
         parts.append(_figure_html(png, spec.heading, spec.caption))
+    shown = {spec.filename for spec, _ in drawn}
+    missing = [spec for spec in FIGURES if spec.filename not in shown]
+    if missing:
+        parts.append("<h3>Not drawn</h3><ul>")
+        for spec in missing:
+            reason = spec.absent(result, figs) if callable(spec.absent) else spec.absent
+            parts.append(f"<li>{html.escape(spec.heading)}: {html.escape(reason)}</li>")
+        parts.append("</ul>")
     for item in figs.topdown_images:
         if (run_dir / item["file"]).is_file():
             parts.append(

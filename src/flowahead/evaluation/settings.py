@@ -90,7 +90,8 @@ class ModelSettings:
     learning frames command one of the five actions, else "command" (continuous teleop):
     see :meth:`for_commands`. ``size_scale`` multiplies the data-chosen initial width of new
     components (the model size knob); ``novelty_level`` is the chi-square novelty test's
-    beta.
+    beta. ``use_velocity`` None (the default): the measured velocity enters X where the
+    learning run has one (a robot without wheel odometry records NaN).
     """
 
     action_encoding: str = "auto"
@@ -98,6 +99,7 @@ class ModelSettings:
     mode: str = "mean"
     novelty_level: float = 1e-3
     size_scale: float = 1.0
+    use_velocity: bool | None = None
 
     def validate(self) -> None:
         _choice("action encoding", self.action_encoding, ACTION_ENCODINGS)
@@ -117,12 +119,23 @@ class ModelSettings:
 
         return replace(self, action_encoding=choose_action_encoding(command))
 
+    def for_recording(self, rec: Any) -> ModelSettings:
+        """These settings resolved for a learning Recording: the action encoding
+        (:meth:`for_commands`) and whether its velocity is measured at all."""
+        import numpy as np
+
+        out = self.for_commands(rec.command)
+        if out.use_velocity is None:
+            out = replace(out, use_velocity=bool(np.isfinite(rec.velocity).any()))
+        return out
+
     def forecaster_options(self, *, with_action: bool = True) -> dict[str, Any]:
         """FlowForecaster keyword arguments (action_encoding "none" without action)."""
         if with_action and self.action_encoding == "auto":
             raise InvalidParameterError("action encoding 'auto' must be resolved first")
         return {
             "action_encoding": self.action_encoding if with_action else "none",
+            "use_velocity": True if self.use_velocity is None else self.use_velocity,
             "covariance": self.covariance,
             "mode": self.mode,
             "novelty_level": self.novelty_level,

@@ -230,8 +230,13 @@ def baselines_stage(
     jobs = []
     for enc in (s.model.action_encoding, "none"):
         side = "with_action" if enc != "none" else "without_action"
-        ridge = RidgeForecaster(horizon, grid=s.grid, action_encoding=enc)
-        batch = BatchGMMForecaster(horizon, grid=s.grid, action_encoding=enc, n_components=k)
+        same = {
+            "grid": s.grid,
+            "action_encoding": enc,
+            "use_velocity": s.model.use_velocity is not False,
+        }
+        ridge = RidgeForecaster(horizon, **same)
+        batch = BatchGMMForecaster(horizon, n_components=k, **same)
         jobs += [
             ("ridge regression", f"ridge_{side}", enc, ridge, None),
             (
