@@ -58,7 +58,7 @@ def main() -> None:
             result = run_sweep(out, base=base, recordings=recs, workers=workers)
             walls[workers] = time.perf_counter() - start
             assert not result.failed, result.failed
-            pipeline[workers] = sum(r["metrics"]["pipeline_wall_s"] for r in result.records)
+            pipeline[workers] = sum(r["pipeline_wall_s"] for r in result.records)
         start = time.perf_counter()
         again = run_sweep(root / "sweep1", base=base, recordings=recs, workers=1)
         resume = time.perf_counter() - start

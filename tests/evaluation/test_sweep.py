@@ -215,6 +215,17 @@ def test_resume_and_a_failing_cell(tmp_path, recordings, client):
     same = ["key", "world", "reduction_with_action", "recall_at_1s", "cell_wall_s"]
     pd.testing.assert_frame_equal(again[same], ok[same].reset_index(drop=True))
     assert not list((out / CELLS).glob(".*"))  # no temporary folder is left
+    # a half-written attempt (a killed worker's) is never read; a cell whose results.json
+    # cannot be read is not finished: it runs again and replaces the folder
+    stale = out / CELLS / f".{ok['key'].iloc[0]}.tmp-1-dead"
+    stale.mkdir()
+    (stale / "cell.json").write_text('{"status": "ok"}')
+    broken = out / CELLS / ok["key"].iloc[1] / "results.json"
+    broken.write_text("{")
+    third = run_sweep(out, base=FAST, recordings=good, client=client, report=False)
+    assert third.reused == 1 and third.ran == 1 and not third.failed
+    assert json.loads(broken.read_text())["result"]["version"] == 1
+    assert not stale.exists()
 
 
 def test_cells_that_differ_only_in_the_model_share_their_data(tmp_path, recordings, client):

@@ -26,6 +26,7 @@ recall, per-world minimum, events; see :mod:`flowahead.evaluation.sweep_stats`) 
 from __future__ import annotations
 
 import contextlib
+import functools
 import glob
 import itertools
 import json
@@ -199,8 +200,23 @@ def cell_key(settings: RunSettings) -> str:
     from flowahead.evaluation.cache import code_version, stage_key
 
     inputs = [Path(settings.source.path)] if isinstance(settings.source, RecordingSource) else []
-    params = {"settings": settings.to_dict(), "code": code_version()}
+    params = {"settings": settings.to_dict(), "code": code_version(*_pipeline_modules())}
     return stage_key("sweep-cell", params, inputs)[:20]
+
+
+@functools.cache
+def _pipeline_modules() -> tuple[str, ...]:
+    """flowahead's modules but those that only read finished runs (this sweep's tables and
+    report, the run report, the command line): editing them keeps the cells."""
+    root = Path(__file__).resolve().parents[1]
+    skip = {"cli", "__main__", "evaluation/report", "evaluation/figures"}
+    names = []
+    for path in sorted(root.rglob("*.py")):
+        name = path.relative_to(root).with_suffix("").as_posix()
+        if name in skip or name.startswith(("commands/", "evaluation/sweep")):
+            continue
+        names.append(name)
+    return tuple(names)
 
 
 def plan(
@@ -309,7 +325,9 @@ def _set_worker_environment() -> None:
     """Headless MuJoCo before it is imported, one BLAS thread, no progress bars."""
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
-    os.environ.setdefault("MUJOCO_GL", "egl")  # flowahead.sim.use_headless_gl() does the same
+    from flowahead.sim import use_headless_gl  # sets MUJOCO_GL before mujoco is imported
+
+    use_headless_gl()
     with contextlib.suppress(Exception):
         from threadpoolctl import threadpool_limits
 
@@ -363,13 +381,14 @@ def run_cell(
 
     ``data``: the names of data stages under ``data_dir`` (:func:`build_data`) that this
     cell reuses instead of simulating again. Returns the cell record (also written as
-    cell.json): status "ok" with its metrics, or "failed" with the error's last line (the
-    traceback is in error.txt). A finished cell already there is returned as it is.
+    cell.json): status "ok" (the metrics are read from its results.json, see
+    :func:`finished`) or "failed" with the error's last line (the traceback is in
+    error.txt). A finished cell already there is returned as it is.
     """
     _set_worker_environment()
     final = Path(cells_dir) / key
-    done = read_cell(final)
-    if done is not None and done["status"] == "ok":
+    done = finished(final)
+    if done is not None:
         return done
     tmp = final.with_name(f".{key}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
     tmp.mkdir(parents=True)
@@ -386,23 +405,37 @@ def run_cell(
         if data and data_dir:
             _link_stages(data_dir, data, tmp / "cache")
         result = run(RunSettings.from_dict(settings_dict), tmp)
-        record |= {"status": "ok", "metrics": result_row(result), "error": None}
+        record |= {"status": "ok", "error": None, "pipeline_wall_s": result.wall_s}
     except Exception as exc:
         (tmp / ERROR_TXT).write_text(traceback.format_exc())
         last = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        record |= {"status": "failed", "metrics": {}, "error": f"{type(exc).__name__}: {last}"}
+        record |= {"status": "failed", "error": f"{type(exc).__name__}: {last}"}
     record["cell_wall_s"] = time.perf_counter() - start
     write_json(tmp / CELL_JSON, record)
     _move_into_place(tmp, final)
     return read_cell(final) or record
 
 
+def finished(folder: Path) -> dict[str, Any] | None:
+    """A finished cell's record with its metrics (from its results.json), else None (not
+    run, failed, or its results unreadable: it is run again)."""
+    record = read_cell(folder)
+    if record is None or record["status"] != "ok":
+        return None
+    from flowahead.evaluation.results import RunResult
+
+    try:
+        result = RunResult.from_dict(json.loads((folder / "results.json").read_text())["result"])
+    except (OSError, ValueError, KeyError, FlowaheadError):
+        return None
+    return {**record, "metrics": result_row(result)}
+
+
 def _move_into_place(tmp: Path, final: Path) -> None:
     """Rename a finished cell folder onto ``final`` (replacing a failed one)."""
     try:
         if final.exists():
-            other = read_cell(final)
-            if other is not None and other["status"] == "ok":  # a twin attempt won
+            if finished(final) is not None:  # a twin attempt won
                 shutil.rmtree(tmp, ignore_errors=True)
                 return
             old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
@@ -474,7 +507,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     n = int(workers or default_workers())
     if n < 1:
         raise InvalidParameterError(f"--workers must be at least 1, got {n}")
-    env = {**WORKER_ENV, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = dict(WORKER_ENV)  # MUJOCO_GL: each cell calls flowahead.sim.use_headless_gl()
     if os.environ.get("NUMBA_CACHE_DIR"):
         env["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
     cluster = LocalCluster(
@@ -538,8 +571,8 @@ def run_sweep(
     records: dict[str, dict[str, Any]] = {}
     todo: list[Cell] = []
     for c in cells:
-        rec = read_cell(cells_dir / c.key)
-        if rec is not None and rec["status"] == "ok":
+        rec = finished(cells_dir / c.key)
+        if rec is not None:
             records[c.key] = rec
         else:
             todo.append(c)
@@ -554,7 +587,7 @@ def run_sweep(
             with dask_client(workers, scheduler) as own:
                 records |= _run_cells(own, *args, len(cells))
         _clean_temporaries(cells_dir)
-    ordered = [_with_labels(records[c.key], c) for c in cells if c.key in records]
+    ordered = [_with_labels(records[c.key], c, cells_dir) for c in cells if c.key in records]
     result = SweepResult(out, ordered, reused=reused, ran=len(todo))
     result.failed = [r for r in ordered if r["status"] != "ok"]
     write_tables(result, n_boot=n_boot)
@@ -566,8 +599,15 @@ def run_sweep(
     return result
 
 
-def _with_labels(record: dict[str, Any], cell: Cell) -> dict[str, Any]:
-    return {**record, "labels": cell.labels, "key": cell.key}
+def _with_labels(record: dict[str, Any], cell: Cell, cells_dir: Path) -> dict[str, Any]:
+    """The record as the tables want it: labels, and the metrics of a finished cell."""
+    if record["status"] == "ok" and "metrics" not in record:
+        record = finished(cells_dir / cell.key) or {
+            **record,
+            "status": "failed",
+            "error": "results.json unreadable",
+        }
+    return {"metrics": {}, **record, "labels": cell.labels, "key": cell.key}
 
 
 def _run_cells(
@@ -638,7 +678,6 @@ def _run_cells(
                             "key": cell.key,
                             "settings": cell.settings.to_dict(),
                             "status": "failed",
-                            "metrics": {},
                             "error": f"{type(exc).__name__}: {exc}",
                         }
                     failed += rec["status"] != "ok"

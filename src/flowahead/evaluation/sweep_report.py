@@ -78,6 +78,16 @@ def per_world_figure(table, summary: dict[str, Any]) -> Figure | None:
     width = 0.8 / len(conds)
     for i, (metric, title, kind) in enumerate(WORLD_METRICS):
         ax = fig.add_subplot(len(WORLD_METRICS), 1, i + 1)
+        if all(_point(c, metric) is None for c in conds):
+            ax.text(
+                0.5,
+                0.5,
+                "not measured in these cells",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                color="#777",
+            )
         for j, c in enumerate(conds):
             part = ok[_condition_mask(ok, c["condition"])]
             if metric == "delay_abs_error_frames":
