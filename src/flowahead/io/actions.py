@@ -21,11 +21,14 @@ ACTION_COMMANDS = np.array(
 )
 
 
-def action_from_command(v: float, w: float, *, tol: float = 1e-3) -> int:
-    """Index of the discrete action whose command equals (v, w) within ``tol``, else -1."""
-    diff = np.abs(ACTION_COMMANDS - np.array([v, w], dtype=np.float32)).max(axis=1)
-    best = int(np.argmin(diff))
-    return best if diff[best] <= tol else -1
+def action_from_command(v: float, w: float) -> int:
+    """Index of the discrete action whose command (v, w) is, within
+    :data:`ACTION_TOLERANCE` of the configured speeds, else -1 (a continuous command).
+
+    >>> [action_from_command(v, w) for v, w in ((0.3, 0.0), (0.295, 0.0), (0.2, 0.1))]
+    [1, 1, -1]
+    """
+    return int(nearest_actions(np.array([[v, w]]))[0])
 
 
 ACTION_TOLERANCE = 0.05
@@ -36,18 +39,28 @@ ONEHOT_SHARE = 0.9
 """The share of frames that must match a discrete action for the one-hot encoding."""
 
 
-def matches_actions(command: np.ndarray, tol: float = ACTION_TOLERANCE) -> np.ndarray:
-    """(N,) whether each commanded (v, w) is one of the five actions within ``tol`` of the
-    configured speeds (NaN commands match nothing).
+def nearest_actions(command: np.ndarray, tol: float = ACTION_TOLERANCE) -> np.ndarray:
+    """(N,) the discrete action each commanded (v, w) is, each component within ``tol`` of
+    the configured speeds, or -1 (NaN commands match nothing).
 
-    >>> matches_actions(np.array([[0.3, 0.0], [0.29, 0.01], [0.2, 0.3]])).tolist()
-    [True, True, False]
+    >>> nearest_actions(np.array([[0.3, 0.0], [0.29, 0.01], [0.2, 0.3]])).tolist()
+    [1, 1, -1]
     """
     cmd = np.asarray(command, dtype=np.float64).reshape(-1, 2)
     scale = np.array([LINEAR_SPEED, ANGULAR_SPEED])
     diff = np.abs(cmd[:, None, :] - ACTION_COMMANDS[None].astype(np.float64)) / scale
     with np.errstate(invalid="ignore"):
-        return np.any(np.all(diff <= tol + 1e-9, axis=2), axis=1)
+        close = np.all(diff <= tol + 1e-9, axis=2)  # at most one action: they are far apart
+    return np.where(close.any(axis=1), close.argmax(axis=1), -1)
+
+
+def matches_actions(command: np.ndarray, tol: float = ACTION_TOLERANCE) -> np.ndarray:
+    """(N,) whether each commanded (v, w) is one of the five actions (:func:`nearest_actions`).
+
+    >>> matches_actions(np.array([[0.3, 0.0], [0.2, 0.3]])).tolist()
+    [True, False]
+    """
+    return nearest_actions(command, tol) >= 0
 
 
 def choose_action_encoding(command: np.ndarray) -> str:
