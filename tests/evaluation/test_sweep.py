@@ -145,36 +145,40 @@ def test_pooled_recall_is_warned_bumps_over_bumps_resampled_by_world():
 
 
 def test_summary_per_condition_with_the_stated_verdict_rule():
+    worlds = ((0.5, 2, 1.0), (0.6, 0, None), (0.7, 4, 0.25), (0.55, 1, 0.0), (0.65, 3, 1 / 3))
     rows = []
-    for delay, gain in ((0.1, 0.2), (0.3, 0.0)):
-        for w, (red, n, rec) in enumerate(((0.5, 2, 1.0), (0.6, 0, None), (0.7, 4, 0.25))):
+    for delay, gains in ((0.1, [0.21] * 5), (0.3, [-0.02, -0.01, 0.0, 0.01, 0.02])):
+        for w, ((red, n, rec), gain) in enumerate(zip(worlds, gains, strict=True)):
             rows.append(
                 {
                     "world": str(w),
                     "delay_s": delay,
                     "status": "ok",
                     "reduction_with_action": red,
-                    "reduction_without_action": red - gain + 0.01 * w * (gain == 0) - 0.01,
+                    "reduction_without_action": red - gain,
                     "delay_error_frames": -1 if w == 0 else 0,
                     "n_bumps": n,
                     "recall_at_1s": rec,
                     "pr_auc_2s": rec,
                 }
             )
-    rows.append({"world": "3", "delay_s": 0.1, "status": "failed"})
+    rows.append({"world": "5", "delay_s": 0.1, "status": "failed"})
     s = summarise(pd.DataFrame(rows), ["delay_s"], n_boot=500)
     first, second = s["conditions"]
     assert first["condition"] == {"delay_s": 0.1} and first["n_failed"] == 1
-    assert first["n_worlds"] == 3 and first["n_bumps"] == 6
+    assert first["n_worlds"] == 5 and first["n_bumps"] == 10
     m = first["metrics"]
     assert m["reduction_with_action"]["mean"] == pytest.approx(0.6)
     assert m["reduction_with_action"]["min"] == pytest.approx(0.5)
-    assert m["delay_abs_error_frames"]["mean"] == pytest.approx(1 / 3)
-    assert m["recall_at_1s"]["pooled"] == pytest.approx((2 * 1.0 + 4 * 0.25) / 6)
-    assert m["recall_at_1s"]["events"] == 6
+    assert m["delay_abs_error_frames"]["mean"] == pytest.approx(1 / 5)
+    assert m["recall_at_1s"]["pooled"] == pytest.approx((2 * 1.0 + 4 * 0.25 + 0 + 1) / 10)
+    assert m["recall_at_1s"]["events"] == 10 and m["recall_at_1s"]["n"] == 4
     assert first["action_verdict"] == "helps"  # gain 0.21 in every world: CI above 0
-    assert second["action_verdict"] == "undecided"
+    assert second["action_verdict"] == "undecided"  # gains around 0
     assert "lies above 0" in s["rule"]
+    # with fewer than 5 worlds there is no verdict, however clear the numbers
+    few = summarise(pd.DataFrame(rows[:4]), ["delay_s"], n_boot=500)
+    assert few["conditions"][0]["action_verdict"] == "undecided"
 
 
 # ----------------------------------------------------------------------------- the engine

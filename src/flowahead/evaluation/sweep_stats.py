@@ -12,8 +12,8 @@ pooled, bumps) it rests on.
 
 The verdict on the action follows one rule, stated in summary.json: the action helps in a
 condition when the 95% CI of the mean over worlds of (reduction with action - reduction
-without action) lies above 0, hurts when it lies below, and is undecided otherwise (or with
-fewer than 2 worlds).
+without action) lies above 0, hurts when it lies below, and is undecided otherwise or with
+fewer than :data:`MIN_WORLDS` worlds (the percentile bootstrap of fewer is too coarse).
 """
 
 from __future__ import annotations
@@ -43,10 +43,11 @@ MEAN_METRICS = (
 )
 POOLED_METRICS = ("recall_at_1s", "pr_auc_2s")
 ANTICIPATORS = ("credit", "td", "looming")
+MIN_WORLDS = 5
 RULE = (
     "action helps in a condition when the 95% bootstrap CI (worlds resampled) of the mean "
     "of reduction_with_action - reduction_without_action lies above 0; hurts when it lies "
-    "below 0; undecided otherwise or with fewer than 2 worlds"
+    f"below 0; undecided otherwise or with fewer than {MIN_WORLDS} worlds"
 )
 
 
@@ -111,7 +112,7 @@ def bootstrap_ratio(
 
 def _verdict(gain: dict[str, Any]) -> str:
     ci = gain.get("ci95")
-    if gain.get("n", 0) < 2 or ci is None:
+    if gain.get("n", 0) < MIN_WORLDS or ci is None:
         return "undecided"
     if ci[0] > 0:
         return "helps"
