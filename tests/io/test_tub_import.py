@@ -223,7 +223,7 @@ def test_cli_detects_the_tub_and_prints_the_summary(tub, tmp_path, capsys):
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
     assert lines[0].startswith(f"wrote {out}: {len(KEPT)} frames 160x120 at ")
-    assert "0 bump frames, actions continuous 31, " in lines[0]
+    assert "0 bump frames (none), actions continuous 31, " in lines[0]
     assert lines[1] == (
         f"tub: {len(KEPT)} records (4 deleted left out); "
         "v = throttle x 2 m/s, w = -angle x 1.5 rad/s"

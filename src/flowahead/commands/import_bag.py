@@ -76,6 +76,13 @@ def import_run(
         metavar="RAD_PER_S",
         help="Tubs: rad/s of full steering, w = -angle x this (default 1; left positive).",
     ),
+    bump_from: str = typer.Option(
+        "bumper",
+        "--bump-from",
+        metavar="bumper|stall|FILE.csv",
+        help="Collision events: the bumper topic, odometry stalls (commanded forward, not "
+        "moving for 0.3 s), or a CSV file of event times in seconds from the first frame.",
+    ),
 ) -> None:
     """Import ROS bags or a donkeycar tub into a Recording."""
     from flowahead.errors import BagError, InvalidParameterError, TubError
@@ -136,6 +143,9 @@ def import_run(
             )
     for warning in caught:
         typer.echo(f"warning: {warning.message}", err=True)
+    from flowahead.io.bump_sources import apply_bump_source
+
+    apply_bump_source(path, bump_from)
     _summary(path)
 
 
@@ -149,7 +159,8 @@ def _summary(path: Path) -> None:
     actions = Counter(ACTION_NAMES[i] if i >= 0 else "continuous" for i in rec.action.tolist())
     typer.echo(
         f"wrote {path}: {rec.n_frames} frames {a['width']}x{a['height']} at "
-        f"{rec.rate_hz:.2f} Hz, {int(rec.bump.sum())} bump frames, actions "
+        f"{rec.rate_hz:.2f} Hz, {int(rec.bump.sum())} bump frames "
+        f"({a.get('bump_source', 'bumper')}), actions "
         + ", ".join(f"{name} {count}" for name, count in actions.most_common())
     )
     if a.get("source_format") == "tub":

@@ -179,6 +179,7 @@ def _result(
         learning_curve=LearningCurve(**{k: tuple(v) for k, v in learnt["learning_curve"].items()}),
         stages=tuple(stage_times),
         wall_s=time.perf_counter() - wall_start,
+        bump_source=str(L.attrs.get("bump_source", "bumper")),
         flowahead_version=__version__,
         created=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     )

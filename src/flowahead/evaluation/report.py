@@ -447,6 +447,7 @@ def settings_rows(result: RunResult) -> list[list[Any]]:
         ["action encoding", m.action_encoding],
         ["novelty level", m.novelty_level],
         ["anticipators", ", ".join(s.anticipators)],
+        ["collision events from", result.bump_source or "bumper"],
         [
             "alarm threshold",
             f"{threshold} ({result.main_anticipator} anticipator, the one with the highest "

@@ -163,6 +163,7 @@ class RunResult:
     learning_curve: LearningCurve = field(default_factory=LearningCurve)
     stages: tuple[StageTime, ...] = ()
     wall_s: float | None = None
+    bump_source: str | None = None
     flowahead_version: str = ""
     created: str = ""
     version: int = RESULT_VERSION
