@@ -244,7 +244,8 @@ def plan(
             src = replace(world0, world_seed=int(seed), actuation_delay_s=float(delay))
             sources.append(({"world": str(seed), "delay_s": float(delay)}, src))
     for rec in recordings:
-        sources.append(({"world": Path(rec).stem, "delay_s": None}, RecordingSource(Path(rec))))
+        source = RecordingSource(Path(rec).resolve())  # workers may run elsewhere
+        sources.append(({"world": Path(rec).stem, "delay_s": None}, source))
     if not sources:
         raise InvalidParameterError("a sweep needs --worlds or --recordings")
     names = list(sets)
@@ -558,7 +559,11 @@ def run_sweep(
     ``cells`` (from :func:`plan`) or the plan's arguments name the cells; ``client`` (a
     distributed Client) overrides ``workers`` / ``scheduler``. Finished cells are reused
     without starting a cluster. Ctrl-C cancels the cells still running and keeps the
-    finished ones (KeyboardInterrupt is re-raised).
+    finished ones (KeyboardInterrupt is re-raised). One sweep at a time per ``out``: a sweep
+    removes the temporary folders it finds under ``out/cells`` before and after its cells.
+
+    In a script, call it under ``if __name__ == "__main__":`` (the local cluster's workers
+    are started with multiprocessing's spawn, which re-imports the main module).
     """
     wall = time.perf_counter()
     out = Path(out)
