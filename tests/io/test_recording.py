@@ -136,3 +136,22 @@ def test_action_from_command():
     assert action_from_command(0.0, -0.6) == 4
     assert action_from_command(0.0, 0.0) == 0
     assert action_from_command(0.2, 0.1) == -1
+
+
+def test_frame_compression_is_named_and_plain_h5py_reads_all_but_the_frames(tmp_path):
+    """Images and depth are Blosc-compressed (benchmarks/bench_compression.py): the file says
+    so, small streams open in plain h5py, and the frames open once hdf5plugin is imported."""
+    import subprocess
+    import sys
+
+    from flowahead.evaluation.example_data import example_recording
+
+    path = example_recording(tmp_path / "r.h5", n=20)
+    rec = Recording.load(path)
+    assert "hdf5plugin" in rec.attrs["frame_compression"]
+    plain = "import sys, h5py; f = h5py.File(sys.argv[1]); f['time'][()]; f['flow'][()]; "
+    run = [sys.executable, "-c"]
+    assert subprocess.run([*run, plain, str(path)]).returncode == 0
+    frames = plain + "f['image'][0]"
+    assert subprocess.run([*run, frames, str(path)], capture_output=True).returncode != 0
+    assert subprocess.run([*run, "import hdf5plugin; " + frames, str(path)]).returncode == 0

@@ -139,12 +139,24 @@ def validate_file(h5: h5py.File, *, source: str = "recording") -> int:
     return n
 
 
+FRAME_COMPRESSION = (
+    "Blosc-LZ4 with byte shuffle (HDF5 filter 32001): readers need the filter, which "
+    "`import hdf5plugin` (or importing flowahead.io) registers"
+)
+"""What the ``frame_compression`` attribute of every Recording with image/depth says."""
+
+
 def _frame_compression() -> dict[str, Any]:
     """Blosc-LZ4 with byte shuffle for image and depth chunks.
 
-    It is ~20x faster than h5py's LZF on 320x240 frames (0.1-0.3 ms against 3-5 ms a
-    frame), which matters when a simulator writes RGB and depth at camera rate. Readers
-    need the filter registered: importing flowahead.io (or hdf5plugin) does it.
+    Measured by benchmarks/bench_compression.py (600 simulated 320x240 frames, RGB and
+    depth, one frame a chunk, on the 2-core development machine): Blosc-LZ4 189 MB, writes
+    0.95 ms and reads 0.52 ms a frame; gzip level 1 132 MB, 6.2 and 2.5 ms; lzf 159 MB,
+    3.3 and 1.8 ms; none 323 MB. Blosc is 6.5x faster to write and 4.8x faster to read than
+    gzip, which a simulator writing at camera rate and the flow stage reading every frame
+    need, for 43% more space; the price is the filter: plain h5py or HDF5 tools need
+    hdf5plugin (or an HDF5 with the Blosc filter), which the ``frame_compression``
+    attribute and the README say.
     """
     return dict(hdf5plugin.Blosc(cname="lz4", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE))
 
@@ -335,7 +347,12 @@ class Recording:
 
 
 def _write_attrs(h5: h5py.File, attrs: Mapping[str, Any]) -> None:
-    merged = {"action_names": list(ACTION_NAMES), "flowahead_version": __version__, **attrs}
+    merged = {
+        "action_names": list(ACTION_NAMES),
+        "flowahead_version": __version__,
+        "frame_compression": FRAME_COMPRESSION,
+        **attrs,
+    }
     for key, value in merged.items():
         if value is None:
             continue
