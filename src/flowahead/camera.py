@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.errors import InvalidParameterError
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -62,3 +64,18 @@ class Intrinsics:
     def as_attrs(self) -> dict[str, float]:
         """The Recording attributes fx, fy, cx, cy."""
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
+
+
+def check_fov(fov_deg: float | None) -> None:
+    """Refuse a horizontal field of view (``--fov``) that no pinhole camera has.
+
+    >>> check_fov(60.0)
+    >>> check_fov(200.0)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flowahead.errors.InvalidParameterError: --fov must be ... in (0, 180) deg, got 200.0
+    """
+    if fov_deg is not None and not (math.isfinite(fov_deg) and 0 < fov_deg < 180):
+        raise InvalidParameterError(
+            f"--fov must be a horizontal field of view in (0, 180) deg, got {fov_deg}"
+        )

@@ -14,7 +14,7 @@ ALLOWED = {
     "errors": set(),
     "files": set(),
     "grid": {"errors"},
-    "camera": set(),
+    "camera": {"errors"},
     "progress": set(),
     "mixture": {"errors", "files"},
     "vision": FOUNDATION,

@@ -353,3 +353,18 @@ def test_the_donkeycar_tub_writer_is_read_alike(tmp_path):
         np.testing.assert_array_equal(
             rec.image[n], cv2.cvtColor(cv2.imread(str(jpeg)), cv2.COLOR_BGR2RGB)
         )
+
+
+def test_fov_sets_the_intrinsics_of_an_uncalibrated_camera(tub, tmp_path):
+    """--fov: a pinhole camera of that horizontal field of view, square pixels, centred."""
+    import math
+
+    from flowahead.errors import InvalidParameterError
+    from flowahead.io.tubs import import_tub
+
+    rec = Recording.load(import_tub(tub, tmp_path / "f.h5", fov_deg=90.0))
+    assert rec.attrs["fx"] == pytest.approx((160 / 2) / math.tan(math.radians(45.0)))
+    assert rec.attrs["fy"] == rec.attrs["fx"] and rec.attrs["cx"] == 79.5
+    assert rec.attrs["intrinsics_source"] == "--fov 90 deg horizontal"
+    with pytest.raises(InvalidParameterError, match="--fov"):
+        import_tub(tub, tmp_path / "g.h5", fov_deg=0.0)

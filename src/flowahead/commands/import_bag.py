@@ -76,6 +76,13 @@ def import_run(
         metavar="RAD_PER_S",
         help="Tubs: rad/s of full steering, w = -angle x this (default 1; left positive).",
     ),
+    fov: float | None = typer.Option(
+        None,
+        "--fov",
+        metavar="DEGREES",
+        help="Horizontal field of view where the source has no calibrated CameraInfo "
+        "(default: 58 for bags, 62.2 for tubs).",
+    ),
     bump_from: str = typer.Option(
         "bumper",
         "--bump-from",
@@ -114,7 +121,9 @@ def import_run(
                 for k, v in (("linear_scale", linear_scale), ("angular_scale", angular_scale))
                 if v is not None
             }
-            path = import_tub(sources[0], out, rate_hz=rate, max_gap_s=max_gap, **scales)
+            path = import_tub(
+                sources[0], out, rate_hz=rate, max_gap_s=max_gap, fov_deg=fov, **scales
+            )
         else:
             for name, value in (
                 ("--linear-scale", linear_scale),
@@ -140,6 +149,7 @@ def import_run(
                 cmd_timeout_s=cmd_timeout,
                 clock=clock,  # type: ignore[arg-type]  # checked by import_bags
                 max_gap_s=max_gap,
+                fov_deg=fov,
             )
     for warning in caught:
         typer.echo(f"warning: {warning.message}", err=True)

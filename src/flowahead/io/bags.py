@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.camera import Intrinsics
+from flowahead.camera import Intrinsics, check_fov
 from flowahead.errors import BagError
 from flowahead.io import bag_messages as bm
 from flowahead.io.actions import ACTION_COMMANDS, action_from_command
@@ -54,9 +54,15 @@ class BagImportWarning(UserWarning):
     """Something the import had to assume (default intrinsics, a missing stream)."""
 
 
-def _intrinsics(scan: Scan, topics: BagTopics, width: int, height: int) -> dict[str, Any]:
-    """Camera attributes for the images (fx, fy, cx, cy, intrinsics_source, distortion)."""
+def _intrinsics(
+    scan: Scan, topics: BagTopics, width: int, height: int, fov_deg: float | None = None
+) -> dict[str, Any]:
+    """Camera attributes for the images (fx, fy, cx, cy, intrinsics_source, distortion):
+    a calibrated CameraInfo, else ``fov_deg`` (horizontal), else the default field of view."""
     cal = scan.camera_info
+    if cal is None and fov_deg is not None:
+        camera = Intrinsics.from_fov(width, height, hfov_deg=fov_deg)
+        return {**camera.as_attrs(), "intrinsics_source": f"--fov {fov_deg:g} deg horizontal"}
     if cal is None:
         why = (
             f"CameraInfo on '{topics.camera_info}' is uncalibrated"
@@ -211,6 +217,7 @@ def _attributes(
     frame_ns: np.ndarray,
     rate_hz: float | None,
     clock: Clock,
+    fov_deg: float | None = None,
 ) -> dict[str, Any]:
     """The Recording's attributes: frame rate, size, intrinsics and where it all came from."""
     assert scan.first_image is not None
@@ -232,7 +239,7 @@ def _attributes(
         "rate_hz": float(rate_hz if rate_hz is not None else image_rate),
         "width": width,
         "height": height,
-        **_intrinsics(scan, topics, width, height),
+        **_intrinsics(scan, topics, width, height, fov_deg),
         "source_bags": [str(p) for p in paths],
         # split pieces may mix formats: "ros1+mcap"
         "source_format": "+".join(dict.fromkeys(bag_format(p) for p in paths)),
@@ -262,6 +269,7 @@ def import_bags(
     cmd_timeout_s: float | None = None,
     clock: Clock = "receive",
     max_gap_s: float | None = None,
+    fov_deg: float | None = None,
 ) -> Path:
     """Import one run's bags into a Recording at ``out``, written atomically.
 
@@ -290,6 +298,9 @@ def import_bags(
         A step between images longer than this is a pause (default: 2.5 median steps).
         Each pause starts a new segment (the ``segment`` stream); no frame is made inside
         a pause, and nothing learnt or scored later spans one.
+    fov_deg : float, optional
+        Horizontal field of view of the camera where the bag has no calibrated CameraInfo
+        (default: that of the paper's Kinect-type camera, with a warning).
 
     Returns
     -------
@@ -306,6 +317,7 @@ def import_bags(
     out = Path(out)
     if out.is_dir():
         raise BagError(f"--out {out} is a folder, expected a Recording file name")
+    check_fov(fov_deg)
     for option, value in (("--rate", rate_hz), ("--cmd-timeout", cmd_timeout_s)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise BagError(f"{option} must be a positive number, got {value}")
@@ -324,7 +336,7 @@ def import_bags(
             raise BagError(f"image topic '{topics.image}' has no messages")
         image_ns = scan.images.times(clock)
         frame_ns, source, segment = segmented_clock(image_ns, rate_hz, max_gap_s)
-        attrs = _attributes(scan, topics, bags.paths, image_ns, frame_ns, rate_hz, clock)
+        attrs = _attributes(scan, topics, bags.paths, image_ns, frame_ns, rate_hz, clock, fov_deg)
         if cmd_timeout_s is not None:
             attrs["cmd_timeout_s"] = float(cmd_timeout_s)
         streams = {**_streams(scan, frame_ns, clock, cmd_timeout_s), "segment": segment}

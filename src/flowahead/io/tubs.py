@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.camera import Intrinsics
+from flowahead.camera import Intrinsics, check_fov
 from flowahead.errors import TubError
 from flowahead.io.actions import action_from_command
 from flowahead.io.bag_resample import median_rate, segmented_clock
@@ -221,11 +221,16 @@ def _attributes(
     rate_hz: float | None,
     linear_scale: float,
     angular_scale: float,
+    fov_deg: float | None = None,
 ) -> dict[str, Any]:
     height, width = first.shape[:2]
-    camera = Intrinsics.from_fov(width, height, hfov_deg=DEFAULT_HFOV_DEG)
-    source = f"default {DEFAULT_HFOV_DEG:g} deg horizontal field of view (tubs carry none)"
-    warnings.warn(f"camera intrinsics: {source}", TubImportWarning, stacklevel=3)
+    if fov_deg is not None:
+        camera = Intrinsics.from_fov(width, height, hfov_deg=fov_deg)
+        source = f"--fov {fov_deg:g} deg horizontal"
+    else:
+        camera = Intrinsics.from_fov(width, height, hfov_deg=DEFAULT_HFOV_DEG)
+        source = f"default {DEFAULT_HFOV_DEG:g} deg horizontal field of view (tubs carry none)"
+        warnings.warn(f"camera intrinsics: {source}", TubImportWarning, stacklevel=3)
     warnings.warn(
         "tub has no odometry: velocity stored as NaN; no bumper: bump stored as False",
         TubImportWarning,
@@ -258,6 +263,7 @@ def import_tub(
     linear_scale: float = DEFAULT_LINEAR_SCALE,
     angular_scale: float = DEFAULT_ANGULAR_SCALE,
     max_gap_s: float | None = None,
+    fov_deg: float | None = None,
 ) -> Path:
     """Import a Donkey Car tub into a Recording at ``out``, written atomically.
 
@@ -276,6 +282,9 @@ def import_tub(
         rad/s of full steering: w = -angle * angular_scale (default 1; left positive).
     max_gap_s : float, optional
         A step between records longer than this is a pause (default: 2.5 median steps).
+    fov_deg : float, optional
+        Horizontal field of view of the camera (default 62.2 deg, the Raspberry Pi Camera
+        v2, with a warning).
 
     Returns
     -------
@@ -288,6 +297,7 @@ def import_tub(
         Missing manifest, catalog or image, a line that is not JSON, a record without
         a field, times that do not increase, an image size change. Nothing is written then.
     """
+    check_fov(fov_deg)
     tub, out = Path(path), Path(out)
     if out.is_dir():
         raise TubError(f"--out {out} is a folder, expected a Recording file name")
@@ -311,7 +321,9 @@ def import_tub(
                 f"{tub / 'images' / records[k].image}: image file of {records[k].where} not found"
             )
     first = _read_image(tub, records[0])
-    attrs = _attributes(tub, manifest, first, record_ns, rate_hz, linear_scale, angular_scale)
+    attrs = _attributes(
+        tub, manifest, first, record_ns, rate_hz, linear_scale, angular_scale, fov_deg
+    )
     commands = np.array(
         [(r.throttle * linear_scale, -r.angle * angular_scale) for r in records], dtype=np.float32
     )
