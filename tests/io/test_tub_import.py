@@ -49,9 +49,12 @@ def write_tub(
     *,
     max_len: int = 20,
     extra: dict[int, dict] | None = None,
+    image_of=None,
+    command_of=None,
 ) -> Path:
     """A tub in the Tub v2 layout: manifest.json, catalog_<k>.catalog (max_len records each,
-    with their .catalog_manifest), images/<index>_cam_image_array_.jpg."""
+    with their .catalog_manifest), images/<index>_cam_image_array_.jpg. ``image_of(k)`` and
+    ``command_of(k) -> (throttle, angle)`` replace this file's scenario."""
     inputs = ["cam/image_array", "user/angle", "user/throttle", "user/mode"]
     inputs += ["pilot/angle", "pilot/throttle", "imu/acl_x", "imu/gyr_z"]
     types = ["image_array", "float", "float", "str", "float", "float", "float", "float"]
@@ -63,10 +66,12 @@ def write_tub(
             catalogs.append(f"catalog_{len(catalogs)}.catalog")
             lines[catalogs[-1]] = []
         name = f"{k}_cam_image_array_.jpg"
-        cv2.imwrite(str(folder / "images" / name), tub_image(k))
+        cv2.imwrite(str(folder / "images" / name), (image_of or tub_image)(k))
         throttle, angle = 0.2 + 0.1 * np.cos(k / 7), 0.5 * np.sin(k / 5)
         if k in DISCRETE:
             throttle, angle, _ = DISCRETE[k]
+        if command_of is not None:
+            throttle, angle = command_of(k)
         mode, pilot_angle, pilot_throttle = PILOT.get(k, ("user", 0.01 * k, 0.02))
         record = {
             "_index": k,

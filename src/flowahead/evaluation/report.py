@@ -99,6 +99,8 @@ def _fig_distribution(result, figs, arrays):
 
 
 def _fig_conditional(result, figs, arrays):
+    if not figs.regions:
+        return None
     return F.conditional_change_figure(
         arrays["flow_learn"],
         arrays["action_learn"],
@@ -236,6 +238,8 @@ FIGURES: tuple[FigureSpec, ...] = (
         "action taken at t. Short horizons are unimodal; at longer horizons the change splits "
         "into clusters that the action explains, which is why the action helps prediction.",
         _fig_conditional,
+        "no motion state (standing, driving forward, turning left) was held for a second in "
+        "the actions, so there is no region to condition on (continuous commands)",
     ),
     FigureSpec(
         "fig3_alignment.png",
