@@ -55,3 +55,32 @@ def test_frame_size_change_and_bad_grid_are_refused():
         GridFlowExtractor(grid=(0, 5))
     with pytest.raises(ValueError, match="unknown flow method"):
         GridFlowExtractor("nope")
+
+
+def test_large_frames_are_estimated_at_the_working_size_in_frame_pixels():
+    """A 1280x720 view sliding 8 px per frame: estimated on a 320-wide copy, the flow is
+    scaled back to the frame's pixels; small frames are untouched."""
+    rng = np.random.default_rng(2)
+    base = rng.integers(0, 255, (90, 200), dtype=np.uint8)
+    import cv2
+
+    scene = cv2.resize(base, (1400, 720), interpolation=cv2.INTER_CUBIC)
+    ext = GridFlowExtractor("dis", grid=(2, 3))
+    ext.step(scene[:, 40:1320])
+    flow, _ = ext.step(scene[:, 48:1328])
+    assert ext.last_dense_.shape == (180, 320, 2)  # the working size
+    np.testing.assert_allclose(np.median(flow[..., 0]), -8.0, atol=0.8)
+    small = GridFlowExtractor("dis", grid=(2, 3), working_width=None)
+    small.step(scene[:, 40:1320])
+    small.step(scene[:, 48:1328])
+    assert small.last_dense_.shape == (720, 1280, 2)
+
+
+def test_a_cropped_view_of_a_frame_is_a_frame():
+    """A strided (non-contiguous) grey crop once made DIS fail with a misleading message."""
+    rng = np.random.default_rng(3)
+    big = rng.integers(0, 255, (130, 210), dtype=np.uint8)
+    ext = GridFlowExtractor("dis", grid=(2, 3))
+    ext.step(big[:, 5:205])
+    flow, _ = ext.step(big[:, 7:207])
+    assert np.isfinite(flow).all()

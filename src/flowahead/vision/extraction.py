@@ -6,12 +6,15 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.errors import DataError
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.vision.estimators import FlowEstimator, make_estimator
 from flowahead.vision.frames import to_gray
 from flowahead.vision.grid import sample_grid
 from flowahead.vision.ground_truth import ground_truth_flow
+
+WORKING_WIDTH = 320
+"""Frames wider than this are resized to it before flow is estimated (GridFlowExtractor)."""
 
 
 class GridFlowExtractor:
@@ -26,6 +29,11 @@ class GridFlowExtractor:
         stored as a :class:`~flowahead.grid.Grid`.
     reducer, min_valid
         Passed to :func:`~flowahead.vision.sample_grid`.
+    working_width : int or None
+        Frames wider than this are resized (area-averaged, aspect kept) to this width
+        before the flow is estimated, and the flow is scaled back to the frame's pixels:
+        a 1280x720 camera costs about what a 320x180 one does, and flow stays in pixels
+        per frame of the frame given (default 320, the paper's image width; None: never).
     **options
         Estimator options when ``method`` is a name.
 
@@ -62,8 +70,12 @@ class GridFlowExtractor:
         *,
         reducer: str = "median",
         min_valid: float = 0.25,
+        working_width: int | None = WORKING_WIDTH,
         **options: Any,
     ) -> None:
+        if working_width is not None and working_width < 16:
+            raise InvalidParameterError(f"working_width must be at least 16, got {working_width}")
+        self.working_width = working_width
         self.grid = Grid.of(grid)
         self.estimator = make_estimator(method, **options) if isinstance(method, str) else method
         self.reducer = reducer
@@ -83,6 +95,17 @@ class GridFlowExtractor:
         self.last_dense_: np.ndarray | None = None
         self.last_dense_gt_: np.ndarray | None = None
         self.n_frames_ = 0
+
+    def _working(self, gray: np.ndarray) -> tuple[np.ndarray, float]:
+        """The frame at the working size, and frame pixels per working pixel."""
+        w = gray.shape[1]
+        if self.working_width is None or w <= self.working_width:
+            return gray, 1.0
+        import cv2
+
+        h = max(1, int(round(gray.shape[0] * self.working_width / w)))
+        small = cv2.resize(gray, (self.working_width, h), interpolation=cv2.INTER_AREA)
+        return small, w / self.working_width
 
     def _grid(self, dense: np.ndarray) -> np.ndarray:
         return sample_grid(dense, self.grid, reducer=self.reducer, min_valid=self.min_valid)
@@ -110,14 +133,18 @@ class GridFlowExtractor:
             (rows, cols, 2) float32 each, NaN at the first frame; ``flow_gt_grid`` is None
             without depth, pose and K.
         """
-        gray = to_gray(image)
-        if self._prev is not None and gray.shape != self._prev.shape:
-            raise DataError(f"frame size changed from {self._prev.shape} to {gray.shape}")
+        full = to_gray(image)
+        if self._prev is not None and full.shape != self._size:
+            raise DataError(f"frame size changed from {self._size} to {full.shape}")
+        self._size = full.shape
+        gray, scale = self._working(full)
         truth = depth is not None and pose is not None and K is not None
         nan_grid = np.full((*self.grid, 2), np.nan, dtype=np.float32)
         flow_grid, gt_grid = nan_grid, (nan_grid.copy() if truth else None)
         if self._prev is not None:
             self.last_dense_ = self.estimator(self._prev, gray)
+            if scale != 1.0:  # back to pixels of the frame given
+                self.last_dense_ = self.last_dense_ * np.float32(scale)
             flow_grid = self._grid(self.last_dense_)
             self.last_dense_gt_ = None
             if truth and self._prev_depth is not None and self._prev_pose is not None:

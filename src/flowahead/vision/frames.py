@@ -28,7 +28,7 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[..., 0]
     if image.ndim == 2:
-        gray = image
+        gray = np.ascontiguousarray(image)  # OpenCV's DIS fails on strided views (a crop)
     elif image.ndim == 3 and image.shape[2] in (3, 4):
         rgb = image[..., :3]
         if rgb.dtype != np.uint8:
