@@ -76,6 +76,7 @@ def test_sets_are_typed_and_bad_ones_name_the_setting_and_the_choices():
     sets = parse_sets(["grid=5x4,8x6", "size_scale=0.5,1", "horizon=auto,7"])
     assert sets["grid"] == (Grid(4, 5), Grid(6, 8))
     assert sets["size_scale"] == (0.5, 1.0) and sets["horizon"] == (None, 7)
+    assert parse_sets(["use_velocity=auto,no"])["use_velocity"] == (None, False)
     assert parse_sets(["anticipators=credit+td,looming"])["anticipators"] == (
         ("credit", "td"),
         ("looming",),

@@ -87,6 +87,8 @@ def setting_value(name: str, text: str) -> Any:
     (Grid(rows=3, cols=6), None)
     >>> setting_value("anticipators", "credit+td"), setting_value("baselines", "no")
     (('credit', 'td'), False)
+
+    A setting that may be None (``int | None``: the horizon) takes ``auto`` or ``none``.
     """
     if name not in _TYPES or name not in SETTING_NAMES:
         raise InvalidParameterError(
@@ -94,11 +96,13 @@ def setting_value(name: str, text: str) -> Any:
         )
     kind = str(_TYPES[name])
     text = str(text).strip()
+    if kind.endswith(" | None"):
+        kind = kind.removesuffix(" | None")
+        if text.lower() in _NONE:
+            return None
     try:
         if name == "grid":
             return Grid.parse(text)
-        if name == "horizon":
-            return None if text.lower() in _NONE else int(text)
         if kind.startswith("tuple"):
             items = [t for t in text.split("+") if t.strip()] if text.lower() != "none" else []
             return tuple(float(t) if "float" in kind else t.strip() for t in items)
