@@ -330,7 +330,7 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return html.escape(str(value))
 
 
-def _table(header: list[str], rows: list[list[Any]], cls: str = "") -> str:
+def html_table(header: list[str], rows: list[list[Any]], cls: str = "") -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in row) + "</tr>" for row in rows)
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
@@ -403,7 +403,7 @@ def _metrics_rows(metrics: Mapping[str, Any]) -> list[list[Any]]:
 
 
 # ----------------------------------------------------------------------------- HTML
-_CSS = """
+REPORT_CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;
 margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{margin-bottom:.2em} h2{border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
@@ -416,7 +416,7 @@ figcaption{font-size:.92em;color:#444;margin-top:.3em}
 """
 
 
-def _figure_html(png: Path, heading: str, caption: str) -> str:
+def figure_html(png: Path, heading: str, caption: str) -> str:
     """A figure embedded as base64, with its caption and a link to the PNG beside it."""
     data = base64.b64encode(png.read_bytes()).decode()
     return (
@@ -509,7 +509,7 @@ def render_html(
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         "<meta name='viewport' content='width=device-width, initial-scale=1'>",
         f"<title>{html.escape(title)}</title>",
-        f"<style>{_CSS}</style></head><body>",
+        f"<style>{REPORT_CSS}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
         f"<p class='muted'>{html.escape(subtitle)}</p>",
         "<p>A mobile robot learns online, from its own camera and actions, how the optical "
@@ -522,12 +522,12 @@ def render_html(
     ]
     parts.append("<h2>The paper vs this run</h2>")
     rows = paper_comparison_rows(metrics)
-    table = _table(["claim", "the paper", "this run", "verdict"], rows, "paper")
+    table = html_table(["claim", "the paper", "this run", "verdict"], rows, "paper")
     for verdict in ("agrees", "differs"):
         table = table.replace(f"<td>{verdict}</td>", f"<td class='{verdict}'>{verdict}</td>")
     parts.append(table)
     parts.append("<h2>What was run</h2>")
-    parts.append(_table(["setting", "value"], settings_rows(result)))
+    parts.append(html_table(["setting", "value"], settings_rows(result)))
     if result.baselines:
         parts.append("<h2>Baselines (held-out frames)</h2>")
         parts.append(
@@ -545,10 +545,10 @@ def render_html(
             "learn+predict (s)",
         ]
         rows = baseline_rows(result)
-        parts.append(_table(header, rows))
+        parts.append(html_table(header, rows))
     parts.append("<h2>Figures</h2>")
     for spec, png in drawn:
-        parts.append(_figure_html(png, spec.heading, spec.caption))
+        parts.append(figure_html(png, spec.heading, spec.caption))
     shown = {spec.filename for spec, _ in drawn}
     missing = [spec for spec in FIGURES if spec.filename not in shown]
     if missing:
@@ -560,14 +560,14 @@ def render_html(
     for item in figs.topdown_images:
         if (run_dir / item["file"]).is_file():
             parts.append(
-                _figure_html(run_dir / item["file"], item["heading"], item.get("caption", ""))
+                figure_html(run_dir / item["file"], item["heading"], item.get("caption", ""))
             )
     parts.append("<h2>All metrics (metrics.json)</h2>")
-    parts.append(_table(["section", "metric", "value"], _metrics_rows(metrics)))
+    parts.append(html_table(["section", "metric", "value"], _metrics_rows(metrics)))
     if result.stages:
         parts.append("<h2>Stages</h2>")
         rows = [[st.name, st.seconds, st.reused] for st in result.stages]
-        parts.append(_table(["stage", "seconds to build", "reused from cache"], rows))
+        parts.append(html_table(["stage", "seconds to build", "reused from cache"], rows))
     parts.append(
         "<p class='muted'>Files beside this report: <a href='metrics.json'>metrics.json</a>, "
         "the figures as PNG, results.json and results.npz (rebuild with "

@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from flowahead.evaluation.figures import save_figure
-from flowahead.evaluation.report import _CSS, _figure_html, _table
+from flowahead.evaluation.report import REPORT_CSS, figure_html, html_table
 from flowahead.files import atomic_path, read_json
 
 REPORT_HTML = "report.html"
@@ -309,13 +309,13 @@ def build_sweep_report(out: str | os.PathLike[str]) -> Path:
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         "<title>flowahead sweep</title>",
-        f"<style>{_CSS}</style></head><body>",
+        f"<style>{REPORT_CSS}</style></head><body>",
         "<h1>flowahead sweep</h1>",
         f"<p class='muted'>{len(table)} cells, {int((table['status'] == 'ok').sum())} finished"
         f"; conditions by {html.escape(', '.join(summary['condition_columns']) or 'none')}; "
         f"CIs: {summary['bootstrap']['n_boot']} bootstrap resamples of the worlds.</p>",
         "<h2>Summary (mean over worlds, 95% CI)</h2>",
-        _table(SUMMARY_HEADER, summary_rows(summary)),
+        html_table(SUMMARY_HEADER, summary_rows(summary)),
         f"<p><b>Verdict rule.</b> {html.escape(summary['rule'])}. "
         f"<b>Pooling.</b> {html.escape(summary['pooling'])}.</p>",
     ]
@@ -323,14 +323,14 @@ def build_sweep_report(out: str | os.PathLike[str]) -> Path:
     if failed:
         parts.append("<h2>Failed cells</h2>")
         rows = [[f["key"], _label(f["labels"]), f.get("error") or ""] for f in failed]
-        parts.append(_table(["cell (DIR/cells/KEY/error.txt)", "labels", "error"], rows))
+        parts.append(html_table(["cell (DIR/cells/KEY/error.txt)", "labels", "error"], rows))
     parts.append("<h2>Figures</h2>")
     for filename, heading, caption, draw in FIGURES:
         fig = draw(table, summary)
         if fig is None:
             (out / filename).unlink(missing_ok=True)
             continue
-        parts.append(_figure_html(save_figure(fig, out / filename), heading, caption))
+        parts.append(figure_html(save_figure(fig, out / filename), heading, caption))
     parts.append(
         "<p class='muted'>Beside this report: <a href='summary.json'>summary.json</a>, "
         "<a href='results.parquet'>results.parquet</a> (one row per cell) and each cell's "
