@@ -183,15 +183,9 @@ def test_whole_pipeline_on_an_imported_recording(tmp_path):
     assert "Path of the learning run" in (out / "report.html").read_text()  # odometry
 
 
-def test_pipeline_on_a_recording_without_bumps_and_its_result_round_trips(tmp_path):
-    """A real robot without a bumper: the pipeline runs through (no collision event to score,
-    so recall and PR-AUC are unknown, not invented), and the saved RunResult reads back
-    equal to the one returned; metrics.json is the RunResult's view."""
-    from flowahead.evaluation.metrics_json import read_metrics
-
-    src = tmp_path / "nobump.h5"
-    _write_recording(src, n=900, bumps=False)
-    s = RunSettings.resolve(
+def _fast_settings(src) -> RunSettings:
+    """A 2 + 1 minute split of a Recording, no model-size sweep, no offline baselines."""
+    return RunSettings.resolve(
         recording=src,
         minutes=2.0,
         test_minutes=1.0,
@@ -200,6 +194,17 @@ def test_pipeline_on_a_recording_without_bumps_and_its_result_round_trips(tmp_pa
         baselines=False,
         curve_points=2,
     )
+
+
+def test_pipeline_on_a_recording_without_bumps_and_its_result_round_trips(tmp_path):
+    """A real robot without a bumper: the pipeline runs through (no collision event to score,
+    so recall and PR-AUC are unknown, not invented), and the saved RunResult reads back
+    equal to the one returned; metrics.json is the RunResult's view."""
+    from flowahead.evaluation.metrics_json import read_metrics
+
+    src = tmp_path / "nobump.h5"
+    _write_recording(src, n=900, bumps=False)
+    s = _fast_settings(src)
     out = tmp_path / "run"
     result = run(s, out)
     assert (
@@ -264,15 +269,7 @@ def test_continuous_teleop_is_learnt_from_the_command_and_says_so(tmp_path):
     src = example_recording(tmp_path / "teleop.h5", n=900, command_scale=0.8)
     matched = (Recording.load(src).action >= 0).mean()
     assert 0.3 < matched < 0.9  # only the stops still match an action: below the 90% rule
-    s = RunSettings.resolve(
-        recording=src,
-        minutes=2.0,
-        test_minutes=1.0,
-        max_delay_s=0.6,
-        sweep_initial_std=(),
-        baselines=False,
-        curve_points=2,
-    )
+    s = _fast_settings(src)
     assert s.model.action_encoding == "auto"
     result = run(s, tmp_path / "run")
     assert result.settings.model.action_encoding == "command"
@@ -292,15 +289,7 @@ def test_teleop_without_bumper_or_odometry_runs_and_the_report_says_what_is_abse
     src = example_recording(
         tmp_path / "rc.h5", n=900, bumps=False, odometry=False, command_scale=0.8
     )
-    s = RunSettings.resolve(
-        recording=src,
-        minutes=2.0,
-        test_minutes=1.0,
-        max_delay_s=0.6,
-        curve_points=2,
-        sweep_initial_std=(),
-        baselines=False,
-    )
+    s = _fast_settings(src)
     result = run(s, tmp_path / "run", report=True)
     assert result.settings.model.use_velocity is False
     assert result.settings.model.action_encoding == "command"
