@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-import tempfile
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from browser import chromium, screenshot  # noqa: E402
 from flowahead.errors import FlowaheadError
 from flowahead.evaluation.report import (
     FIGURES,
@@ -139,41 +138,11 @@ def test_missing_results_is_one_clear_error(tmp_path):
         build_report(tmp_path / "nope")
 
 
-def _chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-@pytest.mark.skipif(_chromium() is None, reason="chromium not installed")
+@pytest.mark.skipif(chromium() is None, reason="chromium not installed")
 def test_report_renders_in_headless_chromium(tmp_path):
     synthetic_run(tmp_path)
     (tmp_path / "metrics.json").write_text("{}")
-    report = build_report(tmp_path)
-    shot = tmp_path / "shot.png"
-    with tempfile.TemporaryDirectory() as profile:
-        proc = subprocess.run(
-            [
-                _chromium(),
-                "--headless",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-quic",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-                f"--user-data-dir={profile}",
-                f"--screenshot={shot}",
-                "--window-size=1200,3000",
-                report.as_uri(),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            env={**os.environ, "HOME": profile},
-        )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    data = shot.read_bytes()
-    assert data[:8] == PNG_MAGIC and len(data) > 20_000  # a blank page compresses far smaller
+    screenshot(build_report(tmp_path), tmp_path / "shot.png")
 
 
 def test_check_report_finds_broken_references(tmp_path):

@@ -300,34 +300,11 @@ def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
 
 
 def _render_in_chromium(report: Path) -> None:
-    """The report renders in headless Chromium (as tests/evaluation/test_report.py)."""
-    import shutil
-    import subprocess
-    import tempfile
+    """The report renders in headless Chromium, where it is installed."""
+    import sys
 
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        return
-    shot = report.with_name("shot.png")
-    with tempfile.TemporaryDirectory() as profile:
-        proc = subprocess.run(
-            [
-                chromium,
-                "--headless",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                f"--user-data-dir={profile}",
-                f"--screenshot={shot}",
-                "--window-size=1200,2400",
-                report.as_uri(),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            env={**os.environ, "HOME": profile},
-        )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from browser import chromium, screenshot
+
+    if chromium() is not None:
+        screenshot(report, report.with_name("shot.png"), height=2400)
