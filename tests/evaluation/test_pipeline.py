@@ -9,7 +9,7 @@ import pytest
 from flowahead.errors import FlowaheadError
 from flowahead.evaluation.cache import StageCache
 from flowahead.evaluation.data import OnlineFlow, data_stages
-from flowahead.evaluation.example_data import example_recording
+from flowahead.evaluation.example_data import CAMERA_ATTRS, example_recording
 from flowahead.evaluation.figure_data import choose_excerpt, choose_frames, choose_regions
 from flowahead.evaluation.pipeline import run
 from flowahead.evaluation.results import RunResult, load_run
@@ -233,15 +233,7 @@ def read_metrics_from(result):
 def test_imported_recording_without_flow_gets_flow_from_its_images(tmp_path):
     big = _texture(60, 380, seed=1)
     n = 300
-    attrs = {
-        "rate_hz": 15.0,
-        "width": 64,
-        "height": 48,
-        "fx": 50.0,
-        "fy": 50.0,
-        "cx": 31.5,
-        "cy": 23.5,
-    }
+    attrs = {"rate_hz": 15.0, **CAMERA_ATTRS}
     src = tmp_path / "bag.h5"
     with RecordingWriter(src, attrs, streams=("image",)) as w:
         for i in range(n):

@@ -17,6 +17,9 @@ import numpy as np
 from flowahead.io.actions import ACTION_COMMANDS, matches_actions
 from flowahead.io.recording import RecordingWriter
 
+CAMERA_ATTRS = {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5}
+"""The example robot's camera: 64x48 pixels, principal point at the centre."""
+
 
 def example_recording(
     path: str | os.PathLike[str],
@@ -54,12 +57,7 @@ def example_recording(
     flow[0] = np.nan
     attrs = {
         "rate_hz": rate_hz,
-        "width": 64,
-        "height": 48,
-        "fx": 50.0,
-        "fy": 50.0,
-        "cx": 31.5,
-        "cy": 23.5,
+        **CAMERA_ATTRS,
         "grid": np.array([4, 5]),
         "flow_method": "dis",
     }

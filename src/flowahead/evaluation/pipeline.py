@@ -229,7 +229,7 @@ def figure_inputs(
     figures = FigureData(
         regions=tuple(tuple(r) for r in FD.choose_regions(L.flow, L.action, delay, cells)),
         frame_titles=titles,
-        topdown_images=tuple(_topdown(result, learn, test)) if result.settings.simulated else (),
+        topdown_images=tuple(_topdown(learn, test)) if result.settings.simulated else (),
     )
     return figures, arrays
 
@@ -238,7 +238,7 @@ def _action_name(a: int) -> str:
     return ACTION_NAMES[int(a)] if 0 <= int(a) < len(ACTION_NAMES) else "continuous"
 
 
-def _topdown(result: RunResult, learn: RunData, test: RunData) -> list[dict[str, str]]:
+def _topdown(learn: RunData, test: RunData) -> list[dict[str, str]]:
     """The simulator's top-down maps of both runs (drawn by :func:`write_run`)."""
     items = []
     for name, part in (("learning", learn), ("held-out", test)):
