@@ -43,6 +43,7 @@ COMMAND_MODULES: list[str] = [
     "demo",
     "anticipation",
     "sweep",
+    "live",
 ]
 
 

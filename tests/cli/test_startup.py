@@ -25,6 +25,7 @@ HEAVY = (
     "distributed",
     "pandas",
     "pyarrow",
+    "rerun",
 )
 
 # Runs in a fresh interpreter: --help of the root, then of every verb, noting after each

@@ -22,7 +22,9 @@ ALLOWED = {
     "sim": FOUNDATION | {"io"},
     "anticipation": FOUNDATION | {"mixture", "io"},
     "evaluation": FOUNDATION | {"mixture", "io", "vision", "sim", "anticipation"},
-    "commands": FOUNDATION | {"mixture", "io", "vision", "sim", "anticipation", "evaluation"},
+    "live": FOUNDATION | {"mixture", "io", "vision", "sim", "anticipation", "evaluation"},
+    "commands": FOUNDATION
+    | {"mixture", "io", "vision", "sim", "anticipation", "evaluation", "live"},
     "cli": FOUNDATION | {"commands"},
     "__main__": {"cli"},
 }

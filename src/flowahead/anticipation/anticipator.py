@@ -5,6 +5,7 @@ is called once per camera tick with the same arguments, whatever it reads of the
 
     signal = anticipator.update(flow, action, velocity, bump, forecast)   # then learns
     signal = anticipator.signal(flow, action, velocity, forecast)         # learns nothing
+    anticipator.censor()   # an intervention hid the outcome of the recent ticks
 
 ``flow`` is the grid flow of the tick, ``action`` the action index (-1 for a continuous
 command), ``velocity`` the measured (v, w), ``bump`` whether a bumper is pressed, and
@@ -116,6 +117,12 @@ class Anticipator(ABC):
 
     def reset(self) -> None:  # noqa: B027 (a hook: most anticipators keep no history)
         """A new recording starts: forget the short-term history, keep what was learnt."""
+
+    def censor(self) -> None:
+        """Something acted on the signal (a guard stopped the robot), so whether the recent
+        ticks led to a bump is never known: forget the ticks not yet learnt from, as at a
+        new recording, and keep what was learnt. Nothing spans the intervention."""
+        self.reset()
 
     @property
     def alarm(self) -> bool:

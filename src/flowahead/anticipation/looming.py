@@ -344,6 +344,12 @@ class LoomingAnticipator(Anticipator):
         """A new recording: no smoothing across runs (what was learnt is kept)."""
         self.features.reset()
 
+    def censor(self) -> None:
+        """An intervention hid the outcome: the ticks still waiting for their label are
+        dropped (neither positives nor negatives), and no smoothing spans it."""
+        self.reset()
+        self._pending.clear()
+
     def _standardise(self, x: np.ndarray) -> np.ndarray:
         if self._n < 2:
             return np.zeros_like(x)

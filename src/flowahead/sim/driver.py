@@ -35,6 +35,28 @@ HALF_WIDTH = CHASSIS_HALF[1] + 0.08
 TURN_RADIUS = float(np.hypot(max(FRONT_BUMPER_X, -REAR_BUMPER_X), CHASSIS_HALF[1]))
 
 
+def free_distance(ranges: np.ndarray, bearings: np.ndarray, *, backwards: bool = False) -> float:
+    """Free distance ahead (or behind) in the robot's swept corridor, beyond its bumper.
+
+    ``ranges`` are obstacle distances from the axle midpoint along ``bearings`` (radians,
+    robot frame), e.g. ``RobotEnv.ranges(BEARINGS)``; inf where nothing is in the lane.
+
+    >>> ranges = np.full(len(BEARINGS), np.inf)
+    >>> ranges[0] = 2.0  # a wall 2 m straight ahead of the axle
+    >>> round(free_distance(ranges, BEARINGS), 3) == round(2.0 - FRONT_BUMPER_X, 3)
+    True
+    """
+    ranges = np.asarray(ranges, dtype=float)
+    along = ranges * np.cos(bearings)
+    across = np.abs(ranges * np.sin(bearings))
+    in_lane = across < HALF_WIDTH
+    if backwards:
+        sel = in_lane & (along < 0)
+        return float((-along[sel]).min() + REAR_BUMPER_X) if sel.any() else np.inf
+    sel = in_lane & (along > 0)
+    return float(along[sel].min() - FRONT_BUMPER_X) if sel.any() else np.inf
+
+
 @dataclass
 class DriverSettings:
     """Operator habits (times in seconds, distances in metres beyond the bumper).
@@ -135,15 +157,7 @@ class JoystickDriver:
         return max(2, int(round(t * self.rate_hz)))
 
     def _clear(self, ranges: np.ndarray, backwards: bool = False) -> float:
-        """Free distance ahead (or behind) in the robot's swept corridor, beyond its bumper."""
-        along = ranges * np.cos(self.bearings)
-        across = np.abs(ranges * np.sin(self.bearings))
-        in_lane = across < HALF_WIDTH
-        if backwards:
-            sel = in_lane & (along < 0)
-            return float((-along[sel]).min() + REAR_BUMPER_X) if sel.any() else np.inf
-        sel = in_lane & (along > 0)
-        return float(along[sel].min() - FRONT_BUMPER_X) if sel.any() else np.inf
+        return free_distance(ranges, self.bearings, backwards=backwards)
 
     def _rear_ok(self, ranges: np.ndarray, speed: float) -> bool:
         """Whether there is room to (keep) reversing at ``speed`` m/s."""

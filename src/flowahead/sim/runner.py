@@ -84,10 +84,13 @@ def drive(
     *,
     seed: int | None = None,
     start: tuple[dict[str, Any], dict[str, Any]] | None = None,
+    decide: Callable[[int, dict[str, Any], dict[str, Any], int], int] | None = None,
 ) -> Iterator[tuple[int, dict[str, Any], dict[str, Any], int]]:
     """Yield (n, obs, info, action) for frames 0..n_frames-1; action is taken at frame n.
 
     The env is reset with ``seed`` unless ``start`` gives the (obs, info) of a fresh reset.
+    ``decide(n, obs, info, driver_action)``, when given, returns the action actually taken
+    (e.g. a guard that overrides the driver); the driver is not told.
     """
     obs, info = start if start is not None else env.reset(seed=seed)
     driver.reset()
@@ -95,6 +98,8 @@ def drive(
         action = driver.act(
             bump=obs["bump"], velocity=obs["velocity"], ranges=env.ranges(driver.bearings)
         )
+        if decide is not None:
+            action = decide(n, obs, info, action)
         yield n, obs, info, action
         if n + 1 < n_frames:
             obs, _, _, _, info = env.step(action)

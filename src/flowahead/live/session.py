@@ -1,0 +1,359 @@
+"""The live session: one call per camera frame, the forecast and the danger signals back.
+
+A robot program (or the simulated robot of ``flowahead live``) calls :meth:`Session.step`
+with the camera image, the command it sends now, the measured velocity and the bumper.
+The session turns the image into grid flow (``vision.GridFlowExtractor``), lets the flow
+forecaster learn the pair completed at this tick and forecast T ahead, and feeds every
+collision anticipator the same tick, exactly as the evaluation engine does along a
+Recording (``evaluation.protocols.run_stream``; tests/live check that both give the same
+forecasts and signals).
+
+Everything is learnt online from the first frame: the forecaster, the anticipators, each
+anticipator's alarm threshold (the lowest with at most ``max_false_alarms_per_min`` false
+alarms per minute on the frames seen so far, ``collision_metrics.choose_threshold``, chosen
+again every ``rethreshold_s`` seconds once ``min_bumps`` bumps were seen) and, with
+``main="auto"``, the main anticipator (the highest PR-AUC so far, as the pipeline chooses it
+on its learning run). Until then no threshold is known and no alarm is raised.
+
+When something acts on an alarm (the guard stops the robot) the outcome of the ticks just
+before it is never observed: :meth:`Session.censor` drops those ticks from what the
+anticipators still had to label and masks the stretch out of the threshold choice, so an
+avoided bump is neither learnt as "safe" nor counted as a false alarm.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES, StreamSpec, make_anticipator
+from flowahead.anticipation.forecast import Forecast
+from flowahead.anticipation.forecaster import FlowForecaster
+from flowahead.anticipation.stream import StreamForecaster
+from flowahead.camera import Intrinsics
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.evaluation.collision_metrics import bump_onsets, choose_threshold, pr_auc
+from flowahead.grid import DEFAULT_GRID, Grid
+from flowahead.io.actions import action_from_command
+
+if TYPE_CHECKING:
+    from flowahead.live.viz import RerunLog
+
+#: Seconds after an intervention during which the outcome is unknown (the anticipators'
+#: label horizon is 2 s, the false-alarm look-ahead 3 s).
+CENSOR_S = 3.0
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What one :meth:`Session.step` returns.
+
+    Attributes
+    ----------
+    frame : int
+        Index of the tick since the session started.
+    time : float
+        Seconds (the caller's clock, or frame / rate).
+    flow : (rows, cols, 2) float
+        Observed grid flow OF_t in pixels per frame (NaN at the first frame).
+    forecast : Forecast
+        The forecast of OF_{t+T} given the command (``forecast.mean``, its predictive
+        mixture, the component activations).
+    danger : dict of str to float
+        Each anticipator's signal in [0, 1].
+    thresholds : dict of str to float
+        Each anticipator's alarm threshold (inf while not yet learnt).
+    main : str
+        The main anticipator's name.
+    n_components : int
+        Mixture components after this tick.
+    """
+
+    frame: int
+    time: float
+    flow: np.ndarray
+    forecast: Forecast
+    danger: dict[str, float]
+    thresholds: dict[str, float]
+    main: str
+    n_components: int
+
+    @property
+    def alarm(self) -> bool:
+        """Whether the main anticipator's signal reached its threshold."""
+        return self.danger[self.main] >= self.thresholds[self.main]
+
+
+@dataclass
+class _History:
+    """Per-tick signals and bumps so far (what thresholds and the main choice read)."""
+
+    bump: list[bool] = field(default_factory=list)
+    hidden: list[bool] = field(default_factory=list)  # outcome unknown (censored)
+    signals: dict[str, list[float]] = field(default_factory=dict)
+
+
+class Session:
+    """Learn and anticipate on a live stream, one call per camera frame.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Camera (and control) rate.
+    width, height : int
+        Image size in pixels.
+    horizon : int
+        T, frames ahead to forecast (delay + 1; ``flowahead align`` estimates the delay).
+    grid : Grid or (rows, cols)
+        Flow grid (default 4 rows x 5 columns).
+    camera : Intrinsics, optional
+        The camera (default: principal point at the image centre).
+    anticipators : iterable of str
+        Names for :func:`~flowahead.anticipation.anticipator.make_anticipator`.
+    main : str
+        The anticipator whose alarm counts, or "auto" (highest PR-AUC so far).
+    flow_method : str
+        Flow estimator (dis, farneback, phase).
+    action_encoding : {"onehot", "command"}
+        How the command enters the forecaster: the five discrete actions or (v, w).
+    forecaster : StreamForecaster, optional
+        A forecaster to use instead of a new FlowForecaster (e.g. one loaded from a file).
+    max_false_alarms_per_min : float
+        Budget of the online threshold choice.
+    min_bumps : int
+        Bumps needed before thresholds (and alarms) exist.
+    rethreshold_s : float
+        Seconds between threshold (and main) updates.
+    log : RerunLog, optional
+        Where every tick is logged (:class:`flowahead.live.viz.RerunLog`).
+
+    Examples
+    --------
+    >>> session = Session(rate_hz=15.0, width=64, height=48, horizon=3)
+    >>> rng = np.random.default_rng(0)
+    >>> frame = (rng.random((48, 64, 3)) * 255).astype(np.uint8)
+    >>> tick = session.step(frame, (0.3, 0.0), (0.3, 0.0), False)
+    >>> tick.forecast.mean.shape, sorted(tick.danger), tick.alarm
+    ((4, 5, 2), ['credit', 'looming', 'td'], False)
+    """
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float,
+        width: int,
+        height: int,
+        horizon: int = 7,
+        grid: Grid | tuple[int, int] = DEFAULT_GRID,
+        camera: Intrinsics | None = None,
+        anticipators: Iterable[str] = ANTICIPATOR_NAMES,
+        main: str = "auto",
+        flow_method: str = "dis",
+        action_encoding: str = "onehot",
+        forecaster: StreamForecaster | None = None,
+        max_false_alarms_per_min: float = 1.0,
+        min_bumps: int = 2,
+        rethreshold_s: float = 20.0,
+        log: RerunLog | None = None,
+    ) -> None:
+        self.spec = StreamSpec.of(rate_hz, grid, width, height, camera)
+        names = tuple(anticipators)
+        if not names:
+            raise InvalidParameterError("a session needs at least one anticipator")
+        if main != "auto" and main not in names:
+            raise InvalidParameterError(
+                f"main anticipator {main!r} is not among {', '.join(names)} (or use 'auto')"
+            )
+        if action_encoding not in ("onehot", "command"):
+            raise InvalidParameterError(
+                f"action_encoding must be 'onehot' or 'command', got {action_encoding!r}"
+            )
+        if not max_false_alarms_per_min > 0 or min_bumps < 1 or not rethreshold_s > 0:
+            raise InvalidParameterError(
+                "max_false_alarms_per_min and rethreshold_s must be positive, min_bumps >= 1"
+            )
+        self.forecaster = forecaster or FlowForecaster(
+            horizon, grid=self.spec.grid, action_encoding=action_encoding
+        )
+        if tuple(self.forecaster.spec.grid) != tuple(self.spec.grid):
+            raise DataError(
+                f"forecaster grid {tuple(self.forecaster.spec.grid)} differs from the "
+                f"session's {tuple(self.spec.grid)}"
+            )
+        self.anticipators = {name: make_anticipator(name, self.spec) for name in names}
+        self.flow_method = flow_method
+        self._extractor: Any = None
+        self.auto_main = main == "auto"
+        self.main = names[0] if self.auto_main else main
+        self.thresholds = {name: math.inf for name in names}
+        self.max_false_alarms_per_min = float(max_false_alarms_per_min)
+        self.min_bumps = int(min_bumps)
+        self.rethreshold_frames = max(1, int(round(rethreshold_s * rate_hz)))
+        self.log = log
+        self._history = _History(signals={name: [] for name in names})
+        self.frame = 0
+        self.last: Tick | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        """The stream's rate."""
+        return self.spec.rate_hz
+
+    # ------------------------------------------------------------------ the tick
+    def step(
+        self,
+        image: np.ndarray,
+        command: Any,
+        velocity: Any,
+        bump: bool,
+        *,
+        time: float | None = None,
+    ) -> Tick:
+        """One camera frame: flow, learn, forecast T ahead, danger signals.
+
+        Parameters
+        ----------
+        image : (H, W, 3) uint8 or (H, W)
+            The camera frame.
+        command : (v, w)
+            The command sent at this frame (m/s, rad/s); it is matched to one of the five
+            discrete actions where it is one (``io.actions.action_from_command``).
+        velocity : (v, w)
+            Measured velocity (NaN where the robot has no odometry).
+        bump : bool
+            Whether a bumper is pressed.
+        time : float, optional
+            The frame's time in seconds (default frame / rate).
+        """
+        if self._extractor is None:
+            from flowahead.vision import GridFlowExtractor
+
+            self._extractor = GridFlowExtractor(self.flow_method, self.spec.grid)
+        image = np.asarray(image)
+        if image.shape[:2] != (self.spec.height, self.spec.width):
+            raise DataError(
+                f"image is {image.shape[1]}x{image.shape[0]}, the session expects "
+                f"{self.spec.width}x{self.spec.height}"
+            )
+        flow, _ = self._extractor.step(image)
+        return self.step_flow(flow, command, velocity, bump, time=time, image=image)
+
+    def step_flow(
+        self,
+        flow: np.ndarray,
+        command: Any,
+        velocity: Any,
+        bump: bool,
+        *,
+        time: float | None = None,
+        image: np.ndarray | None = None,
+        action: int | None = None,
+    ) -> Tick:
+        """:meth:`step` for a tick whose grid flow is already known (a recorded stream).
+
+        ``action`` gives the discrete action index where the caller knows it (a
+        Recording's ``action``); by default it is matched from ``command``.
+        """
+        flow = np.asarray(flow, dtype=np.float64)
+        if flow.shape != (*self.spec.grid, 2):
+            raise DataError(f"flow must be {(*self.spec.grid, 2)}, got {flow.shape}")
+        command = np.asarray(command, dtype=np.float64).reshape(2)
+        velocity = np.asarray(velocity, dtype=np.float64).reshape(2)
+        if action is None:
+            action = action_from_command(float(command[0]), float(command[1]))
+        bump = bool(bump)
+        forecast = self.forecaster.step(flow, int(action), velocity, command)
+        danger = {
+            name: float(a.update(flow, int(action), velocity, bump, forecast))
+            for name, a in self.anticipators.items()
+        }
+        self._remember(danger, bump)
+        tick = Tick(
+            frame=self.frame,
+            time=self.frame / self.rate_hz if time is None else float(time),
+            flow=flow,
+            forecast=forecast,
+            danger=danger,
+            thresholds=dict(self.thresholds),
+            main=self.main,
+            n_components=int(self.forecaster.n_components),
+        )
+        self.frame += 1
+        self.last = tick
+        if self.log is not None:
+            self.log.tick(tick, image=image, bump=bump)
+        return tick
+
+    # ------------------------------------------------------------------ interventions
+    def censor(self) -> None:
+        """An intervention hides the outcome of the recent ticks (a guarded stop).
+
+        The anticipators forget the ticks they had not labelled yet
+        (:meth:`~flowahead.anticipation.anticipator.Anticipator.censor`) and the last and
+        next :data:`CENSOR_S` seconds are left out of the threshold choice.
+        """
+        for a in self.anticipators.values():
+            a.censor()
+        n = int(round(CENSOR_S * self.rate_hz))
+        hidden = self._history.hidden
+        hidden[max(0, len(hidden) - n) :] = [True] * min(n, len(hidden))
+        self._hide_until = self.frame + n
+
+    def pause(self) -> None:
+        """A gap in the stream (the robot was carried, the program paused): nothing learnt
+        spans it."""
+        self.forecaster.break_stream()
+        for a in self.anticipators.values():
+            a.reset()
+        if self._extractor is not None:
+            self._extractor.reset()
+
+    # ------------------------------------------------------------------ online choices
+    def _remember(self, danger: dict[str, float], bump: bool) -> None:
+        h = self._history
+        h.bump.append(bump)
+        h.hidden.append(self.frame < getattr(self, "_hide_until", -1))
+        for name, value in danger.items():
+            h.signals[name].append(value)
+        if (self.frame + 1) % self.rethreshold_frames == 0:
+            self.rethreshold()
+
+    def rethreshold(self) -> None:
+        """Choose every threshold (and the main anticipator) again on the ticks so far."""
+        h = self._history
+        bump = np.asarray(h.bump, dtype=bool)
+        if bump_onsets(bump, self.rate_hz, 1.0).size < self.min_bumps:
+            return
+        hidden = np.asarray(h.hidden, dtype=bool)
+        aucs = {}
+        for name, values in h.signals.items():
+            s = np.asarray(values, dtype=np.float64)
+            s[hidden] = np.nan
+            self.thresholds[name] = choose_threshold(
+                s, bump, self.rate_hz, self.max_false_alarms_per_min
+            )
+            aucs[name] = pr_auc(s, bump, self.rate_hz)
+        if self.auto_main:
+            names = list(aucs)
+            finite = [i for i, n in enumerate(names) if np.isfinite(aucs[n])]
+            if finite:
+                self.main = names[max(finite, key=lambda i: (aucs[names[i]], -i))]
+
+
+def timed_frames(rate_hz: float, realtime: bool) -> Iterable[int]:
+    """Frame indices 0, 1, ...; with ``realtime`` each is yielded no sooner than its time
+    (frame / rate after the first), so a loop runs at camera rate."""
+    start = _time.perf_counter()
+    n = 0
+    while True:
+        if realtime:
+            wait = start + n / rate_hz - _time.perf_counter()
+            if wait > 0:
+                _time.sleep(wait)
+        yield n
+        n += 1
