@@ -1,0 +1,116 @@
+"""The guard: bumps, distance and false stops with and without it, on the same worlds.
+
+Each world runs twice from the same start with the same driver (``flowahead live --fast``,
+everything learnt online from the first frame): once without the guard, once with it.
+Prints JSON: per run the live summary, and over the worlds the totals, bumps per minute,
+distance, false stops per minute and the ratios (guard / no guard). World seeds default
+to 100, 101, 102: seeds 0-49 are for tuning, these are never tuned on. Runs go to a pool
+of ``--workers`` processes.
+
+Run ``python benchmarks/bench_guard.py [--quick] [--worlds 100,101,102] [--minutes 10]
+[--workers 1] [--out guard.json] [--figure guard.png]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("FLOWAHEAD_NO_PROGRESS", "1")
+
+GOAL_BUMP_REDUCTION = 0.7
+GOAL_DISTANCE_KEPT = 0.7
+
+
+def one_run(world: int, minutes: float, guard: bool) -> dict:
+    from flowahead.live import LiveSettings, run_live
+
+    start = time.perf_counter()
+    summary = run_live(
+        LiveSettings(world_seed=world, minutes=minutes, guard=guard, realtime=False),
+        progress=False,
+    )
+    return {**summary.to_dict(), "wall_s": time.perf_counter() - start}
+
+
+def aggregate(runs: list[dict]) -> dict:
+    """Totals per condition and the guard's ratios to no guard."""
+    out: dict = {}
+    for name, guard in (("no_guard", False), ("guard", True)):
+        rs = [r for r in runs if r["guard"] is guard]
+        minutes = sum(r["minutes"] for r in rs)
+        out[name] = {
+            "minutes": minutes,
+            "bumps": sum(r["bumps"] for r in rs),
+            "bumps_per_min": sum(r["bumps"] for r in rs) / minutes if minutes else None,
+            "distance_m": sum(r["distance_m"] for r in rs),
+            "stops": sum(r["stops"] for r in rs),
+            "false_stops": sum(r["false_stops"] for r in rs),
+            "false_stops_per_min": sum(r["false_stops"] for r in rs) / minutes if minutes else None,
+        }
+    g, n = out["guard"], out["no_guard"]
+    reduction = 1.0 - g["bumps_per_min"] / n["bumps_per_min"] if n["bumps_per_min"] else None
+    kept = g["distance_m"] / n["distance_m"] if n["distance_m"] else None
+    out["bump_reduction"] = reduction
+    out["distance_kept"] = kept
+    out["goals"] = {
+        "bump_reduction_at_least": GOAL_BUMP_REDUCTION,
+        "distance_kept_at_least": GOAL_DISTANCE_KEPT,
+        "bump_reduction_met": reduction is not None and reduction >= GOAL_BUMP_REDUCTION,
+        "distance_kept_met": kept is not None and kept >= GOAL_DISTANCE_KEPT,
+    }
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one world, 1 minute")
+    parser.add_argument("--worlds", default="100,101,102")
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    parser.add_argument("--figure", type=Path, default=None, help="draw the figure (PNG)")
+    args = parser.parse_args(argv)
+    worlds = [int(w) for w in args.worlds.split(",")]
+    minutes = args.minutes
+    if args.quick:
+        worlds, minutes = worlds[:1], 1.0
+    jobs = [(w, minutes, g) for w in worlds for g in (False, True)]
+    start = time.perf_counter()
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            runs = list(pool.map(one_run, *zip(*jobs, strict=True)))
+    else:
+        runs = [one_run(*job) for job in jobs]
+    result = {
+        "worlds": worlds,
+        "minutes_per_run": minutes,
+        "workers": args.workers,
+        "cpus": os.cpu_count(),
+        "runs": runs,
+        "summary": aggregate(runs),
+        "wall_s": time.perf_counter() - start,
+        "command": " ".join(
+            [Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]
+        ),
+    }
+    from flowahead.files import write_json
+
+    if args.out is not None:
+        write_json(args.out, result)
+    if args.figure is not None:
+        from flowahead.live.figures import save_guard_figure
+
+        save_guard_figure(result, args.figure)
+    print(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""The guard benchmark's figure, a pure function of benchmarks/bench_guard.py's JSON."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flowahead.errors import DataError
+
+COLOURS = {False: "#8a8a8a", True: "#1f77b4"}
+PANELS = (
+    ("bumps_per_min", "bumps per minute"),
+    ("distance_m", "distance travelled (m)"),
+    ("false_stops_per_min", "false stops per minute"),
+)
+
+
+def guard_table(bench: Mapping[str, Any]) -> dict[str, dict[int, dict[str, float]]]:
+    """{"no_guard" | "guard": {world: summary}} from the benchmark's runs.
+
+    >>> runs = [{"world_seed": 100, "guard": g, "bumps_per_min": b, "distance_m": 50.0,
+    ...          "false_stops_per_min": 0.0} for g, b in ((False, 2.0), (True, 0.5))]
+    >>> guard_table({"runs": runs})["guard"][100]["bumps_per_min"]
+    0.5
+    """
+    runs = bench.get("runs")
+    if not runs:
+        raise DataError("the guard benchmark JSON has no runs")
+    table: dict[str, dict[int, dict[str, float]]] = {"no_guard": {}, "guard": {}}
+    for run in runs:
+        table["guard" if run["guard"] else "no_guard"][int(run["world_seed"])] = run
+    return table
+
+
+def guard_figure(bench: Mapping[str, Any]):
+    """A matplotlib Figure: per world, guard against no guard, for bumps per minute,
+    distance and false stops per minute; the overall bump reduction in the title.
+
+    >>> runs = [{"world_seed": w, "guard": g, "bumps_per_min": 2.0 - g, "distance_m": 40.0,
+    ...          "false_stops_per_min": 0.1 * g} for w in (100, 101) for g in (False, True)]
+    >>> fig = guard_figure({"runs": runs, "summary": {"bump_reduction": 0.5,
+    ...                                               "distance_kept": 1.0}})
+    >>> [ax.get_title() for ax in fig.axes]
+    ['bumps per minute', 'distance travelled (m)', 'false stops per minute']
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    table = guard_table(bench)
+    worlds = sorted(set(table["no_guard"]) | set(table["guard"]))
+    fig = Figure(figsize=(10, 3.4), dpi=110)
+    FigureCanvasAgg(fig)
+    x = np.arange(len(worlds))
+    for i, (key, title) in enumerate(PANELS):
+        ax = fig.add_subplot(1, len(PANELS), i + 1)
+        for offset, (name, guard) in ((-0.2, ("no_guard", False)), (0.2, ("guard", True))):
+            values = [table[name].get(w, {}).get(key, np.nan) for w in worlds]
+            label = "guard" if guard else "no guard"
+            ax.bar(x + offset, values, width=0.4, color=COLOURS[guard], label=label)
+        ax.set_xticks(x, [str(w) for w in worlds])
+        ax.set_xlabel("world seed")
+        ax.set_title(title)
+        if i == 0:
+            ax.legend(fontsize=8)
+    summary = bench.get("summary", {})
+    red, kept = summary.get("bump_reduction"), summary.get("distance_kept")
+    if red is not None and kept is not None:
+        fig.suptitle(
+            f"guard: {100 * red:.0f}% fewer bumps per minute, {100 * kept:.0f}% of the distance",
+            fontsize=10,
+        )
+    fig.tight_layout()
+    return fig
+
+
+def save_guard_figure(bench: Mapping[str, Any], out_png: str | Path) -> Path:
+    """Draw :func:`guard_figure` to a PNG, atomically."""
+    from flowahead.files import atomic_path
+
+    out_png = Path(out_png)
+    with atomic_path(out_png) as tmp:
+        guard_figure(bench).savefig(tmp, format="png")
+    return out_png

@@ -1,0 +1,113 @@
+"""The live Session against the offline engine, and its online choices.
+
+Independent truth: ``evaluation.protocols.run_stream`` drives a forecaster and the
+anticipators along a Recording for the pipeline; fed the same Recording tick by tick, a
+Session must give the same forecasts and signals. The online thresholds must be the ones
+``collision_metrics.choose_threshold`` picks on the signals seen so far.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowahead.anticipation import FlowForecaster
+from flowahead.anticipation.anticipator import StreamSpec, make_anticipator
+from flowahead.camera import Intrinsics
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.evaluation.collision_metrics import choose_threshold
+from flowahead.evaluation.example_data import example_recording
+from flowahead.evaluation.protocols import run_stream
+from flowahead.io import Recording
+from flowahead.live import Session
+
+NAMES = ("credit", "td", "looming")
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = example_recording(tmp_path_factory.mktemp("live") / "robot.h5", n=700)
+    return Recording.load(path)
+
+
+@pytest.fixture(scope="module")
+def fed(recording):
+    """A Session (thresholds re-chosen every 20 s) fed the whole Recording, and its ticks."""
+    session = _session(recording, rethreshold_s=20.0)
+    return session, _feed(session, recording)
+
+
+def _session(rec: Recording, **options) -> Session:
+    a = rec.attrs
+    return Session(
+        rate_hz=rec.rate_hz,
+        width=int(a["width"]),
+        height=int(a["height"]),
+        horizon=7,
+        grid=rec.grid,
+        camera=Intrinsics.from_attrs(a),
+        **options,
+    )
+
+
+def _feed(session: Session, rec: Recording):
+    return [
+        session.step_flow(
+            rec.flow[t],
+            rec.command[t],
+            rec.velocity[t],
+            bool(rec.bump[t]),
+            action=int(rec.action[t]),
+        )
+        for t in range(rec.n_frames)
+    ]
+
+
+def test_session_on_a_recorded_stream_gives_the_engines_forecasts_and_signals(recording, fed):
+    rec = recording
+    spec = StreamSpec.of_recording(rec)
+    offline = FlowForecaster(7, grid=rec.grid)
+    ants = {name: make_anticipator(name, spec) for name in NAMES}
+    trace = run_stream(offline, rec, anticipators=ants, score=False, progress=False)
+    _, ticks = fed
+    live = np.array([t.forecast.mean for t in ticks])
+    scored = np.isfinite(trace.prediction).all(axis=(1, 2, 3))
+    assert scored.sum() > 600
+    np.testing.assert_allclose(live[scored], trace.prediction[scored], rtol=1e-12, atol=1e-12)
+    for name in NAMES:
+        np.testing.assert_allclose([t.danger[name] for t in ticks], trace.signals[name])
+    assert [t.n_components for t in ticks] == trace.n_components.tolist()
+
+
+def test_thresholds_are_learnt_online_from_the_signals_so_far(recording, fed):
+    rec = recording
+    session, ticks = fed
+    every = session.rethreshold_frames
+    last = (rec.n_frames // every) * every  # the last re-choice saw frames [0, last)
+    for name in NAMES:
+        signal = np.array([t.danger[name] for t in ticks[:last]])
+        expected = choose_threshold(signal, rec.bump[:last], rec.rate_hz)
+        assert session.thresholds[name] == pytest.approx(expected)
+    # before the first bumps nothing is known, so nothing alarms
+    assert ticks[0].thresholds == {name: np.inf for name in NAMES} and not ticks[0].alarm
+
+
+def test_censor_hides_the_recent_stretch_from_the_threshold_choice(recording):
+    rec = recording
+    session = _session(rec)
+    for t in range(120):
+        session.step_flow(rec.flow[t], rec.command[t], rec.velocity[t], bool(rec.bump[t]))
+    session.censor()
+    hidden = np.asarray(session._history.hidden)
+    n = int(round(3.0 * rec.rate_hz))
+    assert hidden[-n:].all() and not hidden[:-n].any()
+
+
+def test_bad_input_is_refused_in_one_error():
+    session = Session(rate_hz=15.0, width=64, height=48, horizon=3)
+    with pytest.raises(DataError, match="64x48"):
+        session.step(np.zeros((10, 10, 3), np.uint8), (0.3, 0.0), (0.3, 0.0), False)
+    with pytest.raises(InvalidParameterError, match="main anticipator"):
+        Session(rate_hz=15.0, width=64, height=48, main="radar")
+    with pytest.raises(DataError, match="flow must be"):
+        session.step_flow(np.zeros((2, 2, 2)), (0.3, 0.0), (0.3, 0.0), False)
