@@ -75,3 +75,39 @@ def test_load_refuses_other_files(tmp_path):
     np.savez(tmp_path / "other.npz", a=np.zeros(2))
     with pytest.raises(ModelFileError, match="not a flowahead model"):
         NaiveForecaster.load(tmp_path / "other.npz")
+
+
+def test_predictive_cdf_is_the_gaussian_marginal_cdf_and_covers_90_percent():
+    """On a linear law with Gaussian noise the ridge and one-component batch mixture
+    predictive CDFs are the closed-form normal CDF of the residual, so their 90% central
+    intervals cover about 90% of fresh draws; the naive one is N(0, second moment)."""
+    from scipy.stats import norm
+
+    from flowahead.evaluation.prediction_metrics import interval_coverage
+
+    rng = np.random.default_rng(3)
+    n, grid = 6000, (1, 1)
+    x = rng.normal(size=(n, 4))
+    noise = np.array([0.3, 0.8])
+    y = x[:, :2] @ np.array([[0.5, -0.2], [0.1, 0.4]]) + rng.normal(size=(n, 2)) * noise
+    naive = NaiveForecaster(1, grid=grid, warmup=50).partial_fit(x[:4000, :2], y[:4000])
+    second = np.sqrt(np.mean(y[:4000] ** 2, axis=0))
+    np.testing.assert_allclose(
+        naive.predictive_cdf(x[4000:4010, :2], y[4000:4010]),
+        norm.cdf(y[4000:4010] / second),
+        rtol=1e-4,
+    )
+    opts = {"grid": grid, "action_encoding": "none", "warmup": 50}
+    ridge = RidgeForecaster(1, alpha=1e-6, **opts).partial_fit(x[:4000], y[:4000])
+    batch = BatchGMMForecaster(1, n_components=1, reg_covar=1e-9, **opts)
+    batch.partial_fit(x[:4000], y[:4000])
+    for fc in (ridge, batch):
+        u = fc.predictive_cdf(x[4000:], y[4000:])
+        assert u.shape == (2000, 2)
+        assert 0.87 < interval_coverage(u) < 0.93
+    resid = y[4000:] - (ridge.predict(x[4000:]).reshape(-1, 2) - x[4000:, :2])
+    np.testing.assert_allclose(
+        ridge.predictive_cdf(x[4000:4005], y[4000:4005]),
+        norm.cdf(resid[:5] / resid.std(axis=0)),
+        atol=0.02,
+    )

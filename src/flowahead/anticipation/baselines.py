@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.special import ndtr
 from scipy.stats import multivariate_normal
 from sklearn.linear_model import Ridge
 from sklearn.mixture import GaussianMixture
@@ -96,6 +97,9 @@ class NaiveForecaster(StreamForecaster):
         return np.atleast_1d(
             multivariate_normal(np.zeros(ys.shape[1]), self.covariance_()).logpdf(ys)
         )
+
+    def _model_cdf(self, xs, ys, idx):
+        return ndtr(ys / np.sqrt(np.diag(self.covariance_())))
 
     def _model_state(self) -> dict[str, np.ndarray]:
         return {"n": np.array(self._n), "second": self._second}
@@ -202,6 +206,9 @@ class RidgeForecaster(_OfflineForecaster):
         dist = multivariate_normal(np.zeros(ys.shape[1]), self._resid_cov)
         return np.atleast_1d(dist.logpdf(ys - mean))
 
+    def _model_cdf(self, xs, ys, idx):
+        return ndtr((ys - self._model_predict(xs, idx)) / np.sqrt(np.diag(self._resid_cov)))
+
 
 class BatchGMMForecaster(MixturePrediction, _OfflineForecaster):
     """scikit-learn GaussianMixture (EM, batch) on the joint scaled (X, Y), conditioned as
@@ -304,6 +311,10 @@ class BatchGMMForecaster(MixturePrediction, _OfflineForecaster):
     def _model_log_predictive(self, xs, ys, idx):
         self._ensure_fitted()
         return super()._model_log_predictive(xs, ys, idx)
+
+    def _model_cdf(self, xs, ys, idx):
+        self._ensure_fitted()
+        return super()._model_cdf(xs, ys, idx)
 
     def _model_activations(self, x, idx):
         self._ensure_fitted()

@@ -71,6 +71,11 @@ class MixturePrediction:
             xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
         )
 
+    def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        return self.model_.marginal_cdf(
+            xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
+        )
+
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All components, whatever the mass threshold: rare situations (collisions) live in
         # small components.

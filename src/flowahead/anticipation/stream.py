@@ -129,6 +129,10 @@ class StreamForecaster:
     def _model_log_predictive(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """P(y_d <= ys_d | xs) per row and output dimension, scaled units, (n, dy)."""
+        raise NotImplementedError
+
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0), np.zeros(0, dtype=np.int64)
 
@@ -245,6 +249,26 @@ class StreamForecaster:
         ys = self.scaler.transform_y(Y[ok])
         idx = np.arange(self.spec.input_dim)
         out[ok] = self._model_log_predictive(xs, ys, idx) + self.scaler.y_log_jacobian()
+        return out
+
+    def predictive_cdf(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """The predictive CDF of each output number at its observed value, (n, output_dim).
+
+        P(Y_d <= y_d | X) under the model's predictive density, one dimension at a time (the
+        probability integral transform). On held-out pairs of a calibrated model it is
+        uniform; the share within [0.05, 0.95] is the coverage of the 90% central predictive
+        intervals (prediction_metrics.interval_coverage). NaN rows where the pair has
+        non-finite numbers or the model is still warming up.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        Y = np.atleast_2d(np.asarray(Y, dtype=np.float64))
+        out = np.full(Y.shape, np.nan)
+        ok = np.isfinite(X).all(axis=1) & np.isfinite(Y).all(axis=1)
+        if not self.ready or not ok.any():
+            return out
+        xs = self.scaler.transform_x(X[ok])
+        ys = self.scaler.transform_y(Y[ok])
+        out[ok] = self._model_cdf(xs, ys, np.arange(self.spec.input_dim))
         return out
 
     def _forecast(self, x: np.ndarray) -> Forecast:

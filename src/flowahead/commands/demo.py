@@ -77,7 +77,17 @@ def register(app: typer.Typer) -> None:
         minutes: float = typer.Option(
             None, "--minutes", help="Simulated learning minutes (default 10; --quick: 2)."
         ),
-        world_seed: int = typer.Option(0, "--world-seed", help="Seed of the simulated room."),
+        world_seed: int = typer.Option(
+            None, "--world-seed", help="Seed of the simulated room (default 0)."
+        ),
+        actuation_delay: float = typer.Option(
+            None,
+            "--actuation-delay",
+            help="Simulated robot's action-to-effect delay in seconds (default 0.4).",
+        ),
+        rate: float = typer.Option(
+            None, "--rate", help="Simulated camera and control rate in Hz (default 15)."
+        ),
         quick: bool = typer.Option(
             False, "--quick", help="Short run (2 + 1 minutes, smaller sweep): about a minute."
         ),
@@ -88,6 +98,9 @@ def register(app: typer.Typer) -> None:
         ),
         flow_method: str = typer.Option("dis", "--flow-method", help="dis, farneback or phase."),
         grid: str = typer.Option("5x4", "--grid", help="Flow grid COLSxROWS."),
+        rerun: Path = typer.Option(
+            None, "--rerun", help="Also write the held-out run as a Rerun recording FILE.rrd."
+        ),
     ) -> None:
         """Reproduce the paper end to end: data, flow, alignment, learning, collisions, report.
 
@@ -103,6 +116,8 @@ def register(app: typer.Typer) -> None:
             quick=quick,
             minutes=minutes,
             world_seed=world_seed,
+            actuation_delay_s=actuation_delay,
+            rate_hz=rate,
             recording=recording,
             flow_method=flow_method,
             grid=grid,
@@ -112,6 +127,10 @@ def register(app: typer.Typer) -> None:
         console.print(summary_table(result))
         console.print(f"report: {out / 'report.html'}")
         console.print(f"metrics: {out / 'metrics.json'}")
+        if rerun is not None:
+            from flowahead.live.replay import log_run
+
+            console.print(f"rerun: {log_run(out, rerun)} (open it with `flowahead view`)")
 
     @app.command("report")
     def report(

@@ -236,14 +236,23 @@ def collision_summary(
     max_lead_s: float = DEFAULT_MAX_LEAD_S,
     min_gap_s: float = DEFAULT_MIN_GAP_S,
 ) -> dict[str, float]:
-    """The metrics.json "collision" keys (plus brier and threshold) for one signal."""
+    """The metrics.json "collision" keys (plus brier and threshold) for one signal.
+
+    ``recall_at_1s_ci``: the 95% percentile bootstrap interval of the recall at 1 s, bumps
+    resampled (None with fewer than two bumps).
+    """
+    from flowahead.evaluation.sweep_stats import bootstrap_mean
+
     s, b = _check(signal, bump)
     alarm = s >= threshold
     leads = lead_times(alarm, b, rate_hz, max_lead_s, min_gap_s)
     warned = leads[np.isfinite(leads)]
+    hits = (np.nan_to_num(leads, nan=-1.0) >= 1.0 - 1e-9).astype(float)
+    ci = bootstrap_mean(hits.tolist())["ci95"]
     return {
         "n_bumps": int(bump_onsets(b, rate_hz, min_gap_s).size),
         "recall_at_1s": recall_at(alarm, b, rate_hz, 1.0, max_lead_s, min_gap_s),
+        "recall_at_1s_ci": None if ci is None else tuple(ci),
         "median_lead_s": float(np.median(warned)) if warned.size else float("nan"),
         "false_alarms_per_min": false_alarms_per_min(alarm, b, rate_hz, max_lead_s, min_gap_s),
         "pr_auc_2s": pr_auc(s, b, rate_hz, 2.0, min_gap_s),

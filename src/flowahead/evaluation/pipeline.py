@@ -169,7 +169,7 @@ def _result(
         with_action=Prediction(**learnt["with_action"]),
         without_action=Prediction(**learnt["without_action"]),
         naive_aepe=naive,
-        collision={k: Collision(**v) for k, v in learnt["collision"].items()},
+        collision={k: Collision.from_dict(v) for k, v in learnt["collision"].items()},
         main_anticipator=learnt["main"],
         flow_aepe_vs_ground_truth=gt,
         flow_ms_per_frame=learn.flow_ms_per_frame,

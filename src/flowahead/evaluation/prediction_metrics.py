@@ -60,3 +60,22 @@ def median_log_likelihood_ratio(loglik_model: np.ndarray, loglik_naive: np.ndarr
     mean can hide when a few frames are missed by an overconfident density."""
     diff = _paired_differences(loglik_model, loglik_naive)
     return float(np.median(diff)) if diff.size else float("nan")
+
+
+def interval_coverage(cdf: np.ndarray, level: float = 0.9) -> float:
+    """Share of observed values inside their central ``level`` predictive interval.
+
+    ``cdf`` holds the predictive CDF at each observed value (the probability integral
+    transform, one number per frame and output dimension): a value lies inside the central
+    interval when its CDF is within [(1 - level) / 2, (1 + level) / 2]. A calibrated model
+    covers ``level``; less means overconfident, more underconfident. NaNs are left out.
+
+    >>> interval_coverage(np.array([0.01, 0.2, 0.5, 0.7, 0.99]))
+    0.6
+    """
+    u = np.asarray(cdf, dtype=np.float64).ravel()
+    u = u[np.isfinite(u)]
+    if not u.size:
+        return float("nan")
+    tail = (1.0 - level) / 2.0
+    return float(np.mean((u >= tail) & (u <= 1.0 - tail)))

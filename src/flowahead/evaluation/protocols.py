@@ -35,6 +35,7 @@ from flowahead.evaluation.collision_metrics import choose_threshold, collision_s
 from flowahead.evaluation.prediction_metrics import (
     aae,
     aepe,
+    interval_coverage,
     log_likelihood_ratio,
     median_log_likelihood_ratio,
     relative_reduction,
@@ -92,6 +93,7 @@ class PredictionScores:
     n_frames: int
     errors: np.ndarray = field(repr=False)
     errors_naive: np.ndarray = field(repr=False)
+    interval_coverage_90: float = float("nan")
 
     def to_metrics(self) -> dict[str, Any]:
         """The metrics.json prediction entry (with_action / without_action) plus extras."""
@@ -105,6 +107,7 @@ class PredictionScores:
             "aae_deg": self.aae,
             "aae_naive_deg": self.aae_naive,
             "n_frames": self.n_frames,
+            "interval_coverage_90": self.interval_coverage_90,
         }
 
 
@@ -259,9 +262,12 @@ def score_predictions(
     loglik: np.ndarray,
     loglik_naive: np.ndarray,
     n_components: int,
+    cdf: np.ndarray | None = None,
 ) -> PredictionScores:
     """Prediction metrics of the forecasts ``prediction[i]`` of ``truth[i]`` (the flow T
-    ticks after ``now[i]``, which is the naive forecast), one row per scored tick."""
+    ticks after ``now[i]``, which is the naive forecast), one row per scored tick;
+    ``cdf``: the predictive CDF at each observed output (StreamForecaster.predictive_cdf),
+    for the 90% interval coverage."""
     if prediction.shape[0] == 0:
         raise DataError(f"nothing to score: no pair of frames {horizon} apart")
     a, a_naive = aepe(prediction, truth), aepe(now, truth)
@@ -278,6 +284,7 @@ def score_predictions(
         n_frames=int(prediction.shape[0]),
         errors=_per_frame_epe(prediction, truth),
         errors_naive=_per_frame_epe(now, truth),
+        interval_coverage_90=float("nan") if cdf is None else interval_coverage(cdf, 0.9),
     )
 
 
@@ -314,9 +321,11 @@ def held_out_scores(
     flow = recording_flow(test)
     sel = np.arange(0, x.shape[0], stride)
     ll = ll_naive = np.full(sel.size, np.nan)
+    cdf = None
     if loglik:
         xn, yn, _ = stream_pairs(naive, test)
         ll, ll_naive = model.log_likelihood(x[sel], y[sel]), naive.log_likelihood(xn[sel], yn[sel])
+        cdf = model.predictive_cdf(x[sel], y[sel])
     t = ticks[sel]
     return score_predictions(
         model.predict(x[sel]),
@@ -326,6 +335,7 @@ def held_out_scores(
         ll,
         ll_naive,
         model.n_components,
+        cdf,
     )
 
 

@@ -73,6 +73,7 @@ class Prediction:
     aae_deg: float | None = None
     aae_naive_deg: float | None = None
     n_frames: int | None = None
+    interval_coverage_90: float | None = None
 
     @classmethod
     def of(cls, scores: Any, *, mixture: bool = True) -> Prediction:
@@ -107,6 +108,12 @@ class Collision:
     brier: float | None
     threshold: float | None
     learn_pr_auc_2s: float | None
+    recall_at_1s_ci: tuple[float, float] | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Collision:
+        ci = d.get("recall_at_1s_ci")
+        return cls(**{**d, "recall_at_1s_ci": None if ci is None else tuple(ci)})
 
 
 @dataclass(frozen=True)
@@ -179,11 +186,23 @@ class RunResult:
         a = self.alignment
         per = {name: asdict(c) for name, c in self.collision.items()}
         main = per[self.main_anticipator]
+        src = self.settings.source
+        simulated = hasattr(src, "world_seed")
         return {
+            "run": {
+                "source": self.source,
+                "simulated": simulated,
+                "world_seed": src.world_seed if simulated else None,
+                "rate_hz": self.rate_hz,
+                "actuation_delay_s": src.actuation_delay_s if simulated else None,
+                "minutes": self.settings.minutes,
+                "test_minutes": self.settings.test_minutes,
+            },
             "alignment": {
                 "estimated_delay_frames": a.best_frames,
                 "true_delay_frames": a.true_frames,
                 "estimated_delay_s": a.best_frames / self.rate_hz,
+                "true_delay_s": None if a.true_frames is None else a.true_frames / self.rate_hz,
                 "curve": [
                     {"delay_frames": d, "log_likelihood": v}
                     for d, v in zip(a.candidates_frames, a.log_likelihood, strict=True)
@@ -198,6 +217,7 @@ class RunResult:
             },
             "collision": {k: main[k] for k in COLLISION_CONTRACT}
             | {
+                "recall_at_1s_ci": main["recall_at_1s_ci"],
                 "brier": main["brier"],
                 "threshold": main["threshold"],
                 "td": per.get("td"),
@@ -248,7 +268,7 @@ class RunResult:
             )
             d["with_action"] = Prediction(**d["with_action"])
             d["without_action"] = Prediction(**d["without_action"])
-            d["collision"] = {k: Collision(**v) for k, v in d["collision"].items()}
+            d["collision"] = {k: Collision.from_dict(v) for k, v in d["collision"].items()}
             for name in ("baselines", "sweep"):
                 d[name] = tuple(
                     ModelRow(**{**r, "scores": Prediction(**r["scores"])}) for r in d[name]

@@ -220,19 +220,39 @@ class RunSettings:
         minutes: float | None = None,
         recording: Path | None = None,
         world_seed: int | None = None,
+        actuation_delay_s: float | None = None,
+        rate_hz: float | None = None,
         grid: Grid | str | tuple[int, int] | None = None,
         **kw: Any,
     ) -> RunSettings:
         """Settings for a default or ``--quick`` run; explicit values (not None) win.
 
+        ``world_seed``, ``actuation_delay_s`` and ``rate_hz`` set the simulated robot (any
+        of them simulates; a ``recording`` with any of them is refused).
+
         Quick: 2 learning minutes, 1 held-out minute, alignment on the whole learning run,
         three sweep sizes and four learning-curve points (CI's end-to-end run).
         """
         given = {k: v for k, v in kw.items() if v is not None}
+        robot = {
+            k: v
+            for k, v in (
+                ("world_seed", world_seed),
+                ("actuation_delay_s", actuation_delay_s),
+                ("rate_hz", rate_hz),
+            )
+            if v is not None
+        }
         if recording is not None:
+            if robot:
+                raise InvalidParameterError(
+                    f"{', '.join(robot)} set the simulated robot; a recording has its own"
+                )
             given["source"] = RecordingSource(Path(recording))
-        elif world_seed is not None:
-            given["source"] = SimulatedWorld(world_seed=int(world_seed))
+        elif robot:
+            given["source"] = SimulatedWorld(
+                **{k: int(v) if k == "world_seed" else float(v) for k, v in robot.items()}
+            )
         if grid is not None:
             given["grid"] = Grid.of(grid)
         base = cls(**given)

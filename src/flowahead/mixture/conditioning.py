@@ -361,3 +361,28 @@ class ConditionerCache:
             joint = log_h + log_gaussian(q, logdet_out, out_idx.size)
             out[part] = normalise_log(joint)[1] - normalise_log(log_h)[1]
         return out
+
+    def marginal_cdf(self, X, Y, input_idx, output_idx, mass_threshold) -> np.ndarray:
+        """P(y_d <= Y_d | x) of each output dimension d under the conditional mixture, (n, dy).
+
+        The marginal of one output of a Gaussian mixture is the mixture of its components'
+        one-dimensional marginals: sum_j p(j | x) Phi((y_d - m_jd(x)) / sqrt(S_j,dd)).
+        """
+        from scipy.special import ndtr
+
+        rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
+            X, input_idx, output_idx, mass_threshold
+        )
+        targets = as_samples(Y, out_idx.size, self.store.dtype, name="Y")
+        if targets.shape[0] != rows.shape[0]:
+            raise DataError(
+                f"X and Y must have the same number of rows ({rows.shape[0]} != {targets.shape[0]})"
+            )
+        sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
+        out = np.empty((rows.shape[0], out_idx.size))
+        for part, err, log_h in self._responsibilities(
+            rows, in_idx, chosen, marginal, out_idx.size
+        ):
+            z = (targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx))
+            out[part] = np.einsum("nk,knd->nd", normalise_log(log_h)[0], ndtr(z / sd[:, None]))
+        return out

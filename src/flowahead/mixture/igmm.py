@@ -512,6 +512,31 @@ class IncrementalGMM:
         self._require_components()
         return self._conditioners.log_predictive(X, Y, input_idx, output_idx, mass_threshold)
 
+    def marginal_cdf(
+        self,
+        X: Any,
+        Y: Any,
+        input_idx: Any,
+        output_idx: Any,
+        mass_threshold: float | None = None,
+    ) -> np.ndarray:
+        """P(y_d <= Y_d | x) for each row pair and output dimension d, shape (n, len(output_idx)).
+
+        The probability integral transform of the conditional mixture's one-dimensional
+        marginals: uniform on held-out data when the density is calibrated, so the share of
+        values within [0.05, 0.95] is the coverage of the 90% central predictive intervals.
+
+        >>> rng = np.random.default_rng(0)
+        >>> x = rng.normal(size=4000)
+        >>> z = np.c_[x, 2 * x + rng.normal(0, 0.5, 4000)]
+        >>> m = IncrementalGMM(2, initial_std=1.0).partial_fit(z[:3000])
+        >>> u = m.marginal_cdf(z[3000:, :1], z[3000:, 1:], [0], [1])
+        >>> bool(0.85 < np.mean((u > 0.05) & (u < 0.95)) < 0.95)
+        True
+        """
+        self._require_components()
+        return self._conditioners.marginal_cdf(X, Y, input_idx, output_idx, mass_threshold)
+
     # ------------------------------------------------------------------ persistence
 
     def state_arrays(self) -> dict[str, np.ndarray]:
