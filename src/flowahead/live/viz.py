@@ -19,7 +19,10 @@ a :class:`VizNotInstalledError` whose one line says how to install it. Servers b
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -100,9 +103,16 @@ class WebViewer:
         ]
         if rrd is not None:
             cmd.append(str(rrd))
+        # its own process group: `python -m rerun` runs the viewer binary as a child, and
+        # close() must stop both
         self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL
+            cmd,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
         )
+        atexit.register(self.close)
         try:
             _wait_for_port(self.web_port, self.proc)
             _wait_for_port(self.grpc_port, self.proc)
@@ -113,14 +123,16 @@ class WebViewer:
         self.url = f"http://{HOST}:{self.web_port}/?url={self.grpc_url}"
 
     def close(self) -> None:
-        """Stop the viewer process."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
+        """Stop the viewer (its whole process group)."""
+        atexit.unregister(self.close)
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, sig)
             try:
                 self.proc.wait(timeout=10)
+                break
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+                continue
 
     def __enter__(self) -> WebViewer:
         return self
