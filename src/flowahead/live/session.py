@@ -121,6 +121,9 @@ class Session:
         Flow estimator (dis, farneback, phase).
     action_encoding : {"onehot", "command"}
         How the command enters the forecaster: the five discrete actions or (v, w).
+    use_velocity : bool
+        Whether the measured velocity enters the forecaster (False for a robot without
+        odometry: a tick with unknown velocity is otherwise never learnt).
     forecaster : StreamForecaster, optional
         A forecaster to use instead of a new FlowForecaster (e.g. one loaded from a file).
     max_false_alarms_per_min : float
@@ -155,6 +158,7 @@ class Session:
         main: str = "auto",
         flow_method: str = "dis",
         action_encoding: str = "onehot",
+        use_velocity: bool = True,
         forecaster: StreamForecaster | None = None,
         max_false_alarms_per_min: float = 1.0,
         min_bumps: int = 2,
@@ -178,7 +182,10 @@ class Session:
                 "max_false_alarms_per_min and rethreshold_s must be positive, min_bumps >= 1"
             )
         self.forecaster = forecaster or FlowForecaster(
-            horizon, grid=self.spec.grid, action_encoding=action_encoding
+            horizon,
+            grid=self.spec.grid,
+            action_encoding=action_encoding,
+            use_velocity=use_velocity,
         )
         if tuple(self.forecaster.spec.grid) != tuple(self.spec.grid):
             raise DataError(
