@@ -170,3 +170,26 @@ def test_bad_settings_are_rejected():
         LoomingAnticipator(feats, horizon_frames=0)
     with pytest.raises(ValueError, match="rate_hz"):
         LoomingFeatures(GRID, W, H, CX, CY, 0.0)
+
+
+def test_censored_ticks_are_never_learnt_as_safe():
+    """An intervention hides whether the ticks before it led to a bump: censor() drops
+    them, so they are not learnt as negatives once the horizon passes (reset() keeps them).
+    """
+    from flowahead.anticipation.anticipator import StreamSpec
+
+    spec = StreamSpec.of(15.0, (4, 5), 320, 240)
+    rng = np.random.default_rng(0)
+    flows = rng.normal(0.0, 1.0, (60, 4, 5, 2))
+    v = np.array([0.3, 0.0])
+    kept, censored = (LoomingAnticipator.for_stream(spec, use_forecast=False) for _ in range(2))
+    for a in (kept, censored):
+        for f in flows[:10]:  # 10 ticks waiting for their label (horizon 30)
+            a.update(f, 1, v, bump=False)
+    kept.reset()
+    censored.censor()
+    for a in (kept, censored):
+        for f in flows[10:]:  # the horizon passes without a bump
+            a.update(f, 1, v, bump=False)
+    # the censored one learnt 10 negatives fewer: its bias fell less
+    assert censored.intercept_ > kept.intercept_
