@@ -36,7 +36,14 @@ def one_run(world: int, minutes: float, guard: bool) -> dict:
         LiveSettings(world_seed=world, minutes=minutes, guard=guard, realtime=False),
         progress=False,
     )
-    return {**summary.to_dict(), "wall_s": time.perf_counter() - start}
+    wall = time.perf_counter() - start
+    print(
+        f"world {world} guard {'on' if guard else 'off'}: {summary.bumps} bumps, "
+        f"{summary.distance_m:.0f} m, {summary.stops} stops ({wall:.0f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return {**summary.to_dict(), "wall_s": wall}
 
 
 def aggregate(runs: list[dict]) -> dict:
