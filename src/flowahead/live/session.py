@@ -205,6 +205,7 @@ class Session:
         self._history = _History(signals={name: [] for name in names})
         self.frame = 0
         self.last: Tick | None = None
+        self._hide_until = -1  # frames before this one are censored
 
     @property
     def rate_hz(self) -> float:
@@ -324,7 +325,7 @@ class Session:
     def _remember(self, danger: dict[str, float], bump: bool) -> None:
         h = self._history
         h.bump.append(bump)
-        h.hidden.append(self.frame < getattr(self, "_hide_until", -1))
+        h.hidden.append(self.frame < self._hide_until)
         for name, value in danger.items():
             h.signals[name].append(value)
         if (self.frame + 1) % self.rethreshold_frames == 0:
