@@ -18,7 +18,7 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -90,11 +90,15 @@ def main(argv: list[str] | None = None) -> dict:
         worlds, minutes = worlds[:1], 1.0
     jobs = [(w, minutes, g) for w in worlds for g in (False, True)]
     start = time.perf_counter()
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
-            runs = list(pool.map(one_run, *zip(*jobs, strict=True)))
-    else:
-        runs = [one_run(*job) for job in jobs]
+    runs: list[dict] = []
+    with ProcessPoolExecutor(max(1, args.workers)) as pool:
+        for run in as_completed([pool.submit(one_run, *job) for job in jobs]):
+            runs.append(run.result())
+            if args.out is not None:  # what has finished so far, should the rest not
+                from flowahead.files import write_json
+
+                write_json(args.out.with_suffix(".partial.json"), {"runs": runs})
+    runs.sort(key=lambda r: (r["world_seed"], r["guard"]))
     result = {
         "worlds": worlds,
         "minutes_per_run": minutes,
