@@ -46,3 +46,55 @@ def test_delay_sweep(tmp_path, seed, delay_s):
     rec = simulate_with_flow(tmp_path / "run.h5", seed=seed, delay_s=delay_s, minutes=2.5)
     est = estimate_delay(rec, progress=False)
     assert abs(est.best_frames - est.true_frames) <= 1.0, est.log_likelihood
+
+
+def _with_jolts(rec, share=0.01, size=40.0, seed=1):
+    """Contact-like outliers: a few frames whose flow jumps far beyond its usual range."""
+    rng = np.random.default_rng(seed)
+    flow = np.array(rec.flow)
+    hit = rng.random(len(flow)) < share
+    hit[0] = False
+    flow[hit] += rng.normal(0, size, flow[hit].shape)
+    return rec.with_streams(flow=flow.astype(np.float32))
+
+
+def test_contact_outliers_do_not_move_the_robust_estimate():
+    """Regression (the jagged curve of an unseen world): with 1% of frames jolted far beyond
+    the flow's range, as contacts do, the estimate stays on the truth and clear."""
+    rec = _with_jolts(synthetic_recording(n=3000, delay=7, noise=0.05))
+    est = estimate_delay(rec, progress=False, paper_curve=False)
+    assert est.best_frames == 7 and not est.ambiguous, est.log_likelihood
+    assert est.uncertainty_frames <= 0.5
+    peak = int(np.argmax(est.log_likelihood))
+    assert np.all(np.diff(est.log_likelihood[: peak + 1]) > 0)  # one peak, no second hill
+    assert est.log_likelihood[peak] - est.log_likelihood[peak + 1] > 10
+
+
+def test_flow_unrelated_to_the_action_is_ambiguous():
+    rec = synthetic_recording(n=3600, delay=4, noise=0.05)
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0, 1, rec.flow.shape).astype(np.float32)
+    noise[0] = np.nan
+    est = estimate_delay(rec.with_streams(flow=noise), progress=False, paper_curve=False)
+    assert est.ambiguous
+    assert "ambiguous" in est.verdict()
+
+
+def test_the_range_doubles_until_the_estimate_is_inside_it():
+    """A 1.4 s delay (21 frames) lies beyond the first range (1 s); the range grows to at
+    least twice the estimate, so the argmax is not at its edge."""
+    rec = synthetic_recording(n=4000, delay=21, noise=0.05)
+    est = estimate_delay(rec, progress=False, paper_curve=False)
+    assert est.best_frames == 21
+    assert est.candidates_frames.max() >= 2 * 21
+    assert est.candidates_frames.min() == 0
+
+
+def test_non_integer_delay_is_within_one_frame_and_the_paper_curve_is_drawn_beside(sim_run):
+    """World 3 at 0.3 s = 4.5 frames (fixture): the estimate is 4 or 5 and both curves
+    cover the same candidates."""
+    est = estimate_delay(sim_run, progress=False)
+    assert abs(est.best_frames - 4.5) <= 1.0
+    assert est.paper_log_likelihood is not None
+    assert est.paper_log_likelihood.shape == est.log_likelihood.shape
+    assert est.to_metrics()["curve"][0]["log_likelihood"] == est.paper_log_likelihood[0]

@@ -123,12 +123,42 @@ def test_nan_is_saved_as_null_and_round_trips(tmp_path):
 
 
 def test_paper_table_verdicts_follow_the_numbers():
-    good = {row[0]: row[3] for row in paper_comparison_rows(synthetic_metrics(0.55))}
-    bad = {row[0]: row[3] for row in paper_comparison_rows(synthetic_metrics(0.1))}
+    good = {row[0]: row[-1] for row in paper_comparison_rows(synthetic_metrics(0.55))}
+    bad = {row[0]: row[-1] for row in paper_comparison_rows(synthetic_metrics(0.1))}
     assert good["Prediction error with action vs naive"] == "agrees"
     assert bad["Prediction error with action vs naive"] == "differs"
     assert bad["Action helps prediction"] == "differs"  # 0.1 with < 0.2 without
     assert good["Action-to-effect delay"] == "agrees"
+    assert good["Reduction across model densities"] == "n/a"  # no size sweep given
+    for row in paper_comparison_rows(synthetic_metrics(0.55)):
+        assert ">=" in row[2] or ">" in row[2] or "<=" in row[2], row  # a stated rule
+
+
+def test_paper_table_grades_partly_and_n_a_by_the_rule():
+    from dataclasses import replace
+
+    m = synthetic_metrics(0.35)  # between "partly" (0.3) and "agrees" (0.45)
+    m["collision"] |= {"n_bumps": 3, "recall_at_1s": 0.33, "median_lead_s": 1.4}
+    m["alignment"] |= {"estimated_delay_frames": 7, "true_delay_frames": 7.05, "ambiguous": True}
+    rows = {row[0]: row[-1] for row in paper_comparison_rows(m)}
+    assert rows["Prediction error with action vs naive"] == "partly"
+    assert rows["Collisions anticipated"] == "differs"  # 1 of 3 is not "1-2 s ahead"
+    assert rows["Action-to-effect delay"] == "partly"  # within a frame, but ambiguous
+    m["collision"] |= {"recall_at_1s": 0.8}
+    assert {r[0]: r[-1] for r in paper_comparison_rows(m)}["Collisions anticipated"] == "agrees"
+    m["collision"] |= {"n_bumps": 0}
+    assert {r[0]: r[-1] for r in paper_comparison_rows(m)}["Collisions anticipated"] == "n/a"
+    part = example_result().with_action
+    sizes = [
+        ModelRow(f"size {v}", f"s{v}", True, replace(part, relative_reduction=v))
+        for v in (0.5, 0.55, 0.6)
+    ]
+    rows = {row[0]: row[-1] for row in paper_comparison_rows(m, sizes)}
+    assert rows["Reduction across model densities"] == "agrees"
+    assert rows["Likelihood ratio vs naive"] == "agrees"  # 1.2 for the model and each size
+    sizes.append(ModelRow("big", "big", True, replace(part, relative_reduction=0.1)))
+    rows = {row[0]: row[-1] for row in paper_comparison_rows(m, sizes)}
+    assert rows["Reduction across model densities"] == "differs"  # spread 0.5
 
 
 def test_missing_results_is_one_clear_error(tmp_path):

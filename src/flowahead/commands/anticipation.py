@@ -31,21 +31,25 @@ def _fmt(value: object) -> str:
 
 
 def plot_alignment(estimate, path: Path) -> Path:
-    """Write the log-likelihood curve over candidate delays as a PNG, atomically."""
+    """Write the log-likelihood curves over candidate delays as a PNG, atomically."""
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib.pyplot as plt
 
+    from flowahead.evaluation.figures import draw_delay_curves
     from flowahead.files import atomic_path
 
-    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
-    ll = estimate.log_likelihood - estimate.log_likelihood.max()
-    ax.plot(estimate.candidates_frames, ll, "o-", label="prequential log-likelihood")
-    ax.axvline(estimate.best_frames, color="C1", ls="--", label=f"estimate {estimate.best_frames}")
-    if estimate.true_frames is not None:
-        ax.axvline(estimate.true_frames, color="C2", ls=":", label=f"true {estimate.true_frames:g}")
-    ax.set_xlabel("delay between action and flow (frames)")
-    ax.set_ylabel("log-likelihood - max (nats)")
-    ax.legend(fontsize=8)
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    draw_delay_curves(
+        ax,
+        estimate.candidates_frames,
+        estimate.log_likelihood,
+        estimate.paper_log_likelihood,
+        estimate.best_frames,
+        rate_hz=estimate.rate_hz,
+        true_delay_frames=estimate.true_frames,
+        uncertainty_frames=estimate.uncertainty_frames,
+        verdict=estimate.verdict(),
+    )
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
@@ -66,13 +70,18 @@ def _encoding(rec, action: str) -> str:
 
 
 def _align(rec, max_delay_s: float, flow_stream: str, progress: bool, encoding: str):
-    from flowahead.anticipation.alignment import candidate_delays, estimate_delay
+    from flowahead.anticipation.alignment import estimate_delay
 
     if flow_stream not in ("flow", "flow_gt"):
         raise InvalidParameterError(f"--flow-stream must be flow or flow_gt, got {flow_stream!r}")
-    candidates = candidate_delays(max_delay_s, rec.rate_hz)
+    if not max_delay_s > 0:
+        raise InvalidParameterError(f"--max-delay-s must be positive, got {max_delay_s}")
     return estimate_delay(
-        rec, candidates, flow_stream=flow_stream, action_encoding=encoding, progress=progress
+        rec,
+        max_delay_s=max_delay_s,
+        flow_stream=flow_stream,
+        action_encoding=encoding,
+        progress=progress,
     )
 
 
@@ -140,7 +149,11 @@ def register(app: typer.Typer) -> None:
     @app.command("align")
     def align(
         recording: Path = typer.Argument(..., help="Recording (HDF5) with flow."),
-        max_delay_s: float = typer.Option(1.0, help="Largest candidate delay in seconds."),
+        max_delay_s: float = typer.Option(
+            1.0,
+            help="Largest candidate delay in seconds to start with (the range doubles while "
+            "the estimate lies in its upper half).",
+        ),
         flow_stream: str = typer.Option("flow", help="'flow' or 'flow_gt' (simulator)."),
         plot: Path | None = typer.Option(
             None, help="PNG of the curve (default: <recording>.alignment.png)."
@@ -153,13 +166,20 @@ def register(app: typer.Typer) -> None:
         table = Table(title=f"delay log-likelihood, {recording.name}")
         table.add_column("delay (frames)", justify="right")
         table.add_column("delay (s)", justify="right")
-        table.add_column("log-likelihood - max", justify="right")
-        for d, ll in zip(est.candidates_frames, est.log_likelihood, strict=True):
+        table.add_column("robust: log-lik. - max", justify="right")
+        table.add_column("the paper's: log-lik. - max", justify="right")
+        paper = est.paper_log_likelihood
+        for i, d in enumerate(est.candidates_frames):
             mark = " <" if d == est.best_frames else ""
+            paper_mark = " <" if d == est.paper_best_frames else ""
             table.add_row(
-                str(d), f"{d / rec.rate_hz:.3f}", f"{ll - est.log_likelihood.max():.1f}{mark}"
+                str(d),
+                f"{d / rec.rate_hz:.3f}",
+                f"{est.log_likelihood[i] - est.log_likelihood.max():.1f}{mark}",
+                "" if paper is None else f"{paper[i] - paper.max():.1f}{paper_mark}",
             )
         _console.print(table)
+        _console.print(f"estimate {est.verdict()}")
         true = "" if est.true_frames is None else f" (true {est.true_frames:g} frames)"
         _console.print(
             f"estimated delay: {est.best_frames} frames = {est.best_s:.3f} s{true}; "

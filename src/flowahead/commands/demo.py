@@ -24,39 +24,33 @@ def summary_table(result):
     pred = metrics["prediction"]
     wa, wo = pred["with_action"], pred["without_action"]
     col, align = metrics["collision"], metrics["alignment"]
-    table = Table(title="flowahead demo: the paper vs this run", show_lines=False)
+    table = Table(title="flowahead demo: this run", show_lines=False)
     table.add_column("measure")
     table.add_column("this run", justify="right")
-    table.add_column("the paper")
     rows = [
         (
             "delay (frames): estimated / true",
             f"{_value(align['estimated_delay_frames'])} / {_value(align['true_delay_frames'])}",
-            "recovered by max. likelihood",
         ),
-        ("horizon T (frames)", _value(pred["horizon_frames"]), ""),
-        ("relative AEPE reduction, with action", _value(wa["relative_reduction"]), "about 0.5"),
-        (
-            "relative AEPE reduction, without action",
-            _value(wo["relative_reduction"]),
-            "lower than with action",
-        ),
-        ("log-likelihood ratio vs naive, with action", _value(wa["log_likelihood_ratio"]), "> 0"),
+        ("delay uncertainty (frames)", _value(align.get("uncertainty_frames"))),
+        ("horizon T (frames)", _value(pred["horizon_frames"])),
+        ("relative AEPE reduction, with action", _value(wa["relative_reduction"])),
+        ("relative AEPE reduction, without action", _value(wo["relative_reduction"])),
+        ("log-likelihood ratio vs naive, with action", _value(wa["log_likelihood_ratio"])),
+        ("90% interval coverage, with action", _value(wa.get("interval_coverage_90"))),
         (
             "mixture components, with / without action",
             f"{_value(wa['n_components'])} / {_value(wo['n_components'])}",
-            "",
         ),
-        ("bumps in held-out run", _value(col["n_bumps"]), ""),
-        ("recall of bumps warned >= 1 s ahead", _value(col["recall_at_1s"]), ""),
-        ("median warning lead (s)", _value(col["median_lead_s"]), "1 to 2 s"),
-        ("false alarms per minute", _value(col["false_alarms_per_min"]), ""),
-        ("flow AEPE vs ground truth (px)", _value(metrics["flow"]["aepe_vs_ground_truth"]), ""),
+        ("bumps in held-out run", _value(col["n_bumps"])),
+        ("recall of bumps warned >= 1 s ahead", _value(col["recall_at_1s"])),
+        ("median warning lead (s)", _value(col["median_lead_s"])),
+        ("false alarms per minute", _value(col["false_alarms_per_min"])),
+        ("flow AEPE vs ground truth (px)", _value(metrics["flow"]["aepe_vs_ground_truth"])),
         (
             "flow ms/frame; learn+predict ms/step",
             f"{_value(metrics['timing']['flow_ms_per_frame'])}; "
             f"{_value(metrics['timing']['learn_predict_ms_per_step'])}",
-            "",
         ),
     ]
     for row in rows:
@@ -65,6 +59,22 @@ def summary_table(result):
         f"{s.name} " + ("cached" if s.reused else f"{s.seconds:.0f} s") for s in result.stages
     )
     table.caption = f"stages: {times}; wall {result.wall_s:.0f} s"
+    return table
+
+
+def verdict_table(result):
+    """The report's "the paper vs this run" table, each verdict by its stated rule."""
+    from rich.table import Table
+
+    from flowahead.evaluation.report import paper_comparison_rows
+
+    table = Table(title="the paper vs this run", show_lines=False)
+    for name in ("claim", "the paper", "pass rule", "this run", "verdict"):
+        table.add_column(name)
+    style = {"agrees": "green", "partly": "yellow", "differs": "red"}
+    for row in paper_comparison_rows(result.metrics(), result.sweep):
+        verdict = str(row[-1])
+        table.add_row(*map(str, row[:-1]), f"[{style.get(verdict, 'dim')}]{verdict}[/]")
     return table
 
 
@@ -125,6 +135,7 @@ def register(app: typer.Typer) -> None:
         result = run(settings, out, report=True)
         console = Console()
         console.print(summary_table(result))
+        console.print(verdict_table(result))
         console.print(f"report: {out / 'report.html'}")
         console.print(f"metrics: {out / 'metrics.json'}")
         if rerun is not None:

@@ -220,7 +220,10 @@ def alignment_figure(
     log_likelihood: np.ndarray,
     *,
     rate_hz: float,
-    true_delay_frames: int | None = None,
+    true_delay_frames: float | None = None,
+    paper_log_likelihood: np.ndarray | None = None,
+    uncertainty_frames: float | None = None,
+    verdict: str = "",
 ) -> Figure:
     """Paper figure 3: the action's effect on the flow, unaligned and aligned, and the likelihood.
 
@@ -235,11 +238,17 @@ def alignment_figure(
     delay_frames : int
         Estimated delay; the aligned steps are the commands shifted by it.
     candidates, log_likelihood : ndarray (k,)
-        Candidate delays (frames) and the data log-likelihood of each.
+        Candidate delays (frames) and the estimator's log-likelihood of each.
     rate_hz : float
         Frame rate, for the seconds axis.
-    true_delay_frames : int, optional
+    true_delay_frames : float, optional
         The simulator's actuation delay, marked when known.
+    paper_log_likelihood : ndarray (k,), optional
+        The paper's criterion (draw_delay_curves).
+    uncertainty_frames : float, optional
+        Spread of the estimate, drawn as a band around it.
+    verdict : str
+        DelayEstimate.verdict(), the panel's title.
     """
     time = np.asarray(time, float)
     fig = Figure(figsize=(11, 6.8))
@@ -276,25 +285,75 @@ def alignment_figure(
     )
     ax_flow.set_title("Action and its visible effect")
     ax_flow.grid(alpha=0.3)
-    candidates = np.asarray(candidates)
-    ax_ll.plot(candidates, log_likelihood, "o-", c=WITH_COLOR, label="log-likelihood")
-    ax_ll.axvline(d, c="#2ca02c", lw=2, ls="-", label=f"estimated: {d} frames")
-    if true_delay_frames is not None:
-        ax_ll.axvline(
-            true_delay_frames,
-            c="k",
-            lw=1.5,
-            ls="--",
-            label=f"true actuation delay: {true_delay_frames} frames",
-        )
-    ax_ll.set_xlabel(f"candidate delay (frames at {rate_hz:g} Hz)")
-    ax_ll.set_ylabel("log-likelihood of the run (nats)")
-    secax = ax_ll.secondary_xaxis("top", functions=(lambda f: f / rate_hz, lambda s: s * rate_hz))
-    secax.set_xlabel("delay (s)")
-    ax_ll.legend(fontsize=8)
-    ax_ll.grid(alpha=0.3)
+    draw_delay_curves(
+        ax_ll,
+        candidates,
+        log_likelihood,
+        paper_log_likelihood,
+        d,
+        rate_hz=rate_hz,
+        true_delay_frames=true_delay_frames,
+        uncertainty_frames=uncertainty_frames,
+        verdict=verdict,
+    )
     fig.tight_layout()
     return fig
+
+
+def draw_delay_curves(
+    ax,
+    candidates: np.ndarray,
+    log_likelihood: np.ndarray,
+    paper_log_likelihood: np.ndarray | None,
+    best_frames: int,
+    *,
+    rate_hz: float,
+    true_delay_frames: float | None = None,
+    uncertainty_frames: float | None = None,
+    verdict: str = "",
+) -> None:
+    """The delay likelihood panel: the estimator's curve, the paper's on a second axis (each
+    relative to its maximum), the estimate with its uncertainty band, and the truth."""
+    candidates = np.asarray(candidates)
+    robust = np.asarray(log_likelihood, float)
+    ax.plot(
+        candidates, robust - np.nanmax(robust), "o-", c=WITH_COLOR, label="robust (the estimate)"
+    )
+    ax.set_ylabel("robust log-likelihood - max (nats)", color=WITH_COLOR)
+    handles, labels = ax.get_legend_handles_labels()
+    if paper_log_likelihood is not None:
+        paper = np.asarray(paper_log_likelihood, float)
+        ax_paper = ax.twinx()
+        ax_paper.plot(
+            candidates,
+            paper - np.nanmax(paper),
+            "s--",
+            c="#7f7f7f",
+            ms=4,
+            label="the paper's (incremental mixture)",
+        )
+        ax_paper.set_ylabel("the paper's log-likelihood - max (nats)", color="#7f7f7f")
+        h, lab = ax_paper.get_legend_handles_labels()
+        handles, labels = handles + h, labels + lab
+    d = int(best_frames)
+    line = ax.axvline(d, c="#2ca02c", lw=2, ls="-")
+    handles.append(line)
+    labels.append(f"estimated: {d} frames")
+    u = np.nan if uncertainty_frames is None else float(uncertainty_frames)
+    if np.isfinite(u) and u > 0:
+        handles.append(ax.axvspan(d - u, d + u, color="#2ca02c", alpha=0.15))
+        labels.append(f"uncertainty: +/- {u:.2g} frames")
+    if true_delay_frames is not None:
+        true = ax.axvline(true_delay_frames, c="k", lw=1.5, ls="--")
+        handles.append(true)
+        labels.append(f"true actuation delay: {true_delay_frames:g} frames")
+    ax.set_xlabel(f"candidate delay (frames at {rate_hz:g} Hz)")
+    secax = ax.secondary_xaxis("top", functions=(lambda f: f / rate_hz, lambda s: s * rate_hz))
+    secax.set_xlabel("delay (s)")
+    ax.legend(handles, labels, fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    if verdict:
+        ax.set_title(f"Delay estimate {verdict}", fontsize=9)
 
 
 def _sweep_axes(

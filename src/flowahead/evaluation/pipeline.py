@@ -216,6 +216,9 @@ def figure_inputs(
         "excerpt_command_v": command_v[excerpt],
         "align_candidates": np.asarray(a.candidates_frames),
         "align_loglik": np.asarray(a.log_likelihood, float),
+        "align_paper_loglik": np.asarray(
+            a.log_likelihood if a.paper_log_likelihood is None else a.paper_log_likelihood, float
+        ),
         "time_test": H.time,
         "flow_test": H.flow,
         "predicted_test": pred,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from html.parser import HTMLParser
 from pathlib import Path
@@ -123,6 +123,9 @@ def _fig_alignment(result, figs, arrays):
         arrays["align_loglik"],
         rate_hz=result.rate_hz,
         true_delay_frames=a.true_frames,
+        paper_log_likelihood=arrays.get("align_paper_loglik"),
+        uncertainty_frames=a.uncertainty_frames,
+        verdict=a.verdict,
     )
 
 
@@ -336,55 +339,114 @@ def html_table(header: list[str], rows: list[list[Any]], cls: str = "") -> str:
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
-def _verdict(ok: bool | None) -> str:
-    return "n/a" if ok is None else ("agrees" if ok else "differs")
+VERDICTS = ("agrees", "partly", "differs", "n/a")
+REDUCTION_AGREES, REDUCTION_PARTLY = 0.45, 0.3  # "reduced by about half"
+ACTION_MARGIN = 0.05  # "with action better than without": by at least this reduction
+SIZE_SPREAD_AGREES, SIZE_SPREAD_PARTLY = 0.15, 0.3  # "almost independently of density"
+RECALL_AGREES, RECALL_PARTLY, LEAD_AGREES_S = 0.8, 0.5, 1.0  # "anticipated 1-2 s ahead"
 
 
-def paper_comparison_rows(metrics: Mapping[str, Any]) -> list[list[Any]]:
-    """Rows (claim, the paper, this run, verdict) of the "paper vs this run" table."""
+def _grade(agrees: bool | None, partly: bool = False) -> str:
+    """A row's verdict: n/a without the numbers, else agrees, partly or differs."""
+    if agrees is None:
+        return "n/a"
+    return "agrees" if agrees else ("partly" if partly else "differs")
+
+
+def paper_comparison_rows(metrics: Mapping[str, Any], sizes: Sequence[Any] = ()) -> list[list[Any]]:
+    """Rows (claim, the paper, pass rule, this run, verdict) of the "paper vs this run" table.
+
+    Each verdict follows the rule stated in its row: "agrees" only when the rule's numbers
+    are met, "partly" when the weaker rule in brackets is, "differs" otherwise, "n/a" when
+    the run cannot tell (no bumps, no known delay, no size sweep). ``sizes``: the size
+    sweep's ModelRows (with action), for the claims across model densities.
+    """
     pred = metrics["prediction"]
     wa, wo = pred["with_action"], pred["without_action"]
     col, align = metrics["collision"], metrics["alignment"]
-    red = wa.get("relative_reduction")
+    red, red_wo = wa.get("relative_reduction"), wo.get("relative_reduction")
     llr = wa.get("log_likelihood_ratio")
-    lead = col.get("median_lead_s")
+    lead, recall = col.get("median_lead_s"), col.get("recall_at_1s")
     est, true = align.get("estimated_delay_frames"), align.get("true_delay_frames")
+    ambiguous = bool(align.get("ambiguous", False))
+    size_red = [r.scores.relative_reduction for r in sizes if r.action]
+    size_red = [v for v in size_red if v is not None and np.isfinite(v)]
+    size_llr = [r.scores.log_likelihood_ratio for r in sizes if r.action]
+    size_llr = [v for v in size_llr if v is not None and np.isfinite(v)]
+    spread = max(size_red) - min(size_red) if size_red else None
     rows = [
         [
             "Prediction error with action vs naive",
             "reduced by about half",
+            f"reduction >= {REDUCTION_AGREES} (partly: >= {REDUCTION_PARTLY})",
             f"relative reduction {_fmt(red)}",
-            _verdict(None if red is None else red >= 0.4),
+            _grade(
+                None if red is None else red >= REDUCTION_AGREES, (red or 0) >= REDUCTION_PARTLY
+            ),
         ],
         [
             "Action helps prediction",
             "with action better than without",
-            f"{_fmt(red)} with vs {_fmt(wo.get('relative_reduction'))} without",
-            _verdict(
+            f"reduction with - without >= {ACTION_MARGIN} (partly: > 0)",
+            f"{_fmt(red)} with vs {_fmt(red_wo)} without",
+            _grade(
+                None if red is None or red_wo is None else red - red_wo >= ACTION_MARGIN,
+                red is not None and red_wo is not None and red > red_wo,
+            ),
+        ],
+        [
+            "Reduction across model densities",
+            "about half, almost independently of the density",
+            f"every size >= {REDUCTION_AGREES} and max - min <= {SIZE_SPREAD_AGREES} "
+            f"(partly: max - min <= {SIZE_SPREAD_PARTLY})",
+            f"{len(size_red)} sizes: {_fmt(min(size_red))} to {_fmt(max(size_red))}"
+            if size_red
+            else "no size sweep",
+            _grade(
                 None
-                if red is None or wo.get("relative_reduction") is None
-                else red > wo["relative_reduction"]
+                if not size_red
+                else min(size_red) >= REDUCTION_AGREES and spread <= SIZE_SPREAD_AGREES,
+                spread is not None and spread <= SIZE_SPREAD_PARTLY,
             ),
         ],
         [
             "Likelihood ratio vs naive",
             "in the model's favour (> 0)",
-            f"{_fmt(llr)} nats/frame",
-            _verdict(None if llr is None else llr > 0),
+            "> 0 for the model and every size of the sweep (partly: the model only)",
+            f"{_fmt(llr)} nats/frame"
+            + (f"; sizes {_fmt(min(size_llr))} to {_fmt(max(size_llr))}" if size_llr else ""),
+            _grade(
+                None if llr is None else llr > 0 and all(v > 0 for v in size_llr),
+                llr is not None and llr > 0,
+            ),
         ],
         [
             "Collisions anticipated",
             "1 to 2 s ahead",
-            f"median lead {_fmt(lead)} s, recall at 1 s {_fmt(col.get('recall_at_1s'))}"
+            f"recall at 1 s >= {RECALL_AGREES} and median lead >= {LEAD_AGREES_S:g} s "
+            f"(partly: recall at 1 s >= {RECALL_PARTLY})",
+            f"recall at 1 s {_fmt(recall)} of {col.get('n_bumps')} bumps, "
+            f"median lead {_fmt(lead)} s"
             if col.get("n_bumps")
             else NO_EVENTS,
-            _verdict(None if not col.get("n_bumps") else (lead is not None and lead >= 0.8)),
+            _grade(
+                None
+                if not col.get("n_bumps") or recall is None
+                else recall >= RECALL_AGREES and lead is not None and lead >= LEAD_AGREES_S,
+                recall is not None and recall >= RECALL_PARTLY,
+            ),
         ],
         [
             "Action-to-effect delay",
             "recovered by maximum likelihood",
-            f"estimated {_fmt(est)} frames, true {_fmt(true)}",
-            _verdict(None if true is None or est is None else abs(est - true) <= 1),
+            "|estimate - truth| <= 1 frame and the estimate clear (partly: within 1 frame "
+            "but ambiguous, or within 2)",
+            f"estimated {_fmt(est)} frames, true {_fmt(true)}"
+            + ("; ambiguous" if ambiguous else ""),
+            _grade(
+                None if true is None or est is None else abs(est - true) <= 1 and not ambiguous,
+                true is not None and est is not None and abs(est - true) <= 2,
+            ),
         ],
     ]
     return rows
@@ -412,7 +474,8 @@ th,td{border:1px solid #ccc;padding:.3em .6em;text-align:left}
 th{background:#f3f3f3} td:not(:first-child){font-variant-numeric:tabular-nums}
 figure{margin:1.2em 0} img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.92em;color:#444;margin-top:.3em}
-.muted{color:#777;font-size:.9em} .agrees{color:#1a7f37} .differs{color:#b35900}
+.muted{color:#777;font-size:.9em} .agrees{color:#1a7f37} .partly{color:#8a6d00}
+.differs{color:#b35900}
 """
 
 
@@ -521,9 +584,9 @@ def render_html(
         "collision numbers are measured on frames not used for learning.</p>",
     ]
     parts.append("<h2>The paper vs this run</h2>")
-    rows = paper_comparison_rows(metrics)
-    table = html_table(["claim", "the paper", "this run", "verdict"], rows, "paper")
-    for verdict in ("agrees", "differs"):
+    rows = paper_comparison_rows(metrics, result.sweep)
+    table = html_table(["claim", "the paper", "pass rule", "this run", "verdict"], rows, "paper")
+    for verdict in ("agrees", "partly", "differs"):
         table = table.replace(f"<td>{verdict}</td>", f"<td class='{verdict}'>{verdict}</td>")
     parts.append(table)
     parts.append("<h2>What was run</h2>")

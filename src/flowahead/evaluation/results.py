@@ -41,23 +41,43 @@ class ResultsError(FlowaheadError, ValueError):
 
 @dataclass(frozen=True)
 class Alignment:
-    """The delay log-likelihood curve and its argmax (frames)."""
+    """The delay estimate (frames) with its curves and uncertainty (alignment.DelayEstimate).
+
+    ``log_likelihood`` is the estimator's curve (its argmax is ``best_frames``),
+    ``paper_log_likelihood`` the paper's criterion, drawn beside it.
+    """
 
     candidates_frames: tuple[int, ...]
     log_likelihood: tuple[float | None, ...]
     best_frames: int
     true_frames: float | None
     frames_used: int
+    paper_log_likelihood: tuple[float | None, ...] | None = None
+    segment_estimates: tuple[int, ...] = ()
+    uncertainty_frames: float | None = None
+    ambiguous: bool = False
+    verdict: str = ""
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Alignment:
+        paper = d.get("paper_log_likelihood")
         return cls(
             **{
                 **d,
                 "candidates_frames": tuple(d["candidates_frames"]),
                 "log_likelihood": tuple(d["log_likelihood"]),
+                "paper_log_likelihood": None if paper is None else tuple(paper),
+                "segment_estimates": tuple(d.get("segment_estimates", ())),
             }
         )
+
+    @property
+    def paper_best_frames(self) -> int | None:
+        """argmax of the paper's curve."""
+        if self.paper_log_likelihood is None:
+            return None
+        values = np.array([np.nan if v is None else v for v in self.paper_log_likelihood])
+        return int(self.candidates_frames[int(np.nanargmax(values))])
 
 
 @dataclass(frozen=True)
@@ -203,10 +223,16 @@ class RunResult:
                 "true_delay_frames": a.true_frames,
                 "estimated_delay_s": a.best_frames / self.rate_hz,
                 "true_delay_s": None if a.true_frames is None else a.true_frames / self.rate_hz,
-                "curve": [
-                    {"delay_frames": d, "log_likelihood": v}
-                    for d, v in zip(a.candidates_frames, a.log_likelihood, strict=True)
-                ],
+                "curve": _curve(
+                    a.candidates_frames,
+                    a.log_likelihood if a.paper_log_likelihood is None else a.paper_log_likelihood,
+                ),
+                "robust_curve": _curve(a.candidates_frames, a.log_likelihood),
+                "paper_estimated_delay_frames": a.paper_best_frames,
+                "uncertainty_frames": a.uncertainty_frames,
+                "segment_estimates": list(a.segment_estimates),
+                "ambiguous": a.ambiguous,
+                "verdict": a.verdict,
             },
             "prediction": {
                 "horizon_frames": self.horizon_frames,
@@ -258,14 +284,7 @@ class RunResult:
         try:
             d = dict(d)
             d["settings"] = RunSettings.from_dict(d["settings"])
-            a = d["alignment"]
-            d["alignment"] = Alignment(
-                **{
-                    **a,
-                    "candidates_frames": tuple(a["candidates_frames"]),
-                    "log_likelihood": tuple(a["log_likelihood"]),
-                }
-            )
+            d["alignment"] = Alignment.from_dict(d["alignment"])
             d["with_action"] = Prediction(**d["with_action"])
             d["without_action"] = Prediction(**d["without_action"])
             d["collision"] = {k: Collision.from_dict(v) for k, v in d["collision"].items()}
@@ -279,6 +298,12 @@ class RunResult:
             return cls(**d)
         except (KeyError, TypeError) as exc:
             raise ResultsError(f"results are incomplete or malformed ({exc})") from None
+
+
+def _curve(candidates: tuple[int, ...], values: tuple[float | None, ...]) -> list[dict[str, Any]]:
+    return [
+        {"delay_frames": d, "log_likelihood": v} for d, v in zip(candidates, values, strict=True)
+    ]
 
 
 def _prediction_entry(p: Prediction) -> dict[str, Any]:

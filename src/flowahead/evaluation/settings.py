@@ -160,7 +160,8 @@ class RunSettings:
     horizon : int or None
         T in frames; None: the estimated delay + 1 (flow[t] spans (t-1, t]).
     max_delay_s : float
-        Largest candidate delay of the alignment.
+        Largest candidate delay of the alignment to start with (at least 1 s; the range
+        doubles while the estimate lies in its upper half).
     align_minutes : float
         Prefix of the learning run used for alignment (one model per candidate). The
         default takes the whole 10-minute run: on 4-minute prefixes the likelihood had a
@@ -201,7 +202,7 @@ class RunSettings:
     grid: Grid = DEFAULT_GRID
     flow_method: str = "dis"
     horizon: int | None = None
-    max_delay_s: float = 0.8
+    max_delay_s: float = 1.0
     align_minutes: float = 10.0
     model: ModelSettings = field(default_factory=ModelSettings)
     anticipators: tuple[str, ...] = ANTICIPATOR_NAMES

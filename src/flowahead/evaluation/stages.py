@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.anticipation.alignment import candidate_delays, estimate_delay
+from flowahead.anticipation.alignment import estimate_delay
 from flowahead.anticipation.anticipator import StreamSpec, make_anticipator
 from flowahead.anticipation.forecaster import FlowForecaster
 from flowahead.evaluation.cache import code_version
@@ -67,7 +67,7 @@ def align_recording(learn: Recording, s: RunSettings, *, progress: bool = True) 
     n = min(learn.n_frames, frames_for(s.align_minutes, learn.rate_hz))
     est = estimate_delay(
         learn.slice(0, n),
-        candidates=candidate_delays(s.max_delay_s, learn.rate_hz),
+        max_delay_s=s.max_delay_s,
         n_modes=ALIGN_FLOW_MODES,
         action_encoding=s.model.action_encoding,
         progress=progress,
@@ -78,6 +78,13 @@ def align_recording(learn: Recording, s: RunSettings, *, progress: bool = True) 
         best_frames=int(est.best_frames),
         true_frames=est.true_frames,
         frames_used=n,
+        paper_log_likelihood=None
+        if est.paper_log_likelihood is None
+        else tuple(float(v) for v in est.paper_log_likelihood),
+        segment_estimates=tuple(int(e) for e in est.segment_estimates),
+        uncertainty_frames=float(est.uncertainty_frames),
+        ambiguous=bool(est.ambiguous),
+        verdict=est.verdict(),
     )
 
 

@@ -41,6 +41,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from flowahead.errors import FlowaheadError, InvalidParameterError
 from flowahead.evaluation.settings import (
     ModelSettings,
@@ -288,6 +290,15 @@ def result_row(result: Any) -> dict[str, Any]:
         "delay_est_s": a.best_frames / rate,
         "delay_true_s": None if a.true_frames is None else a.true_frames / rate,
         "delay_error_frames": None if a.true_frames is None else a.best_frames - a.true_frames,
+        "delay_within_1_frame": None
+        if a.true_frames is None
+        else float(abs(a.best_frames - a.true_frames) <= 1.0 + 1e-9),
+        "delay_paper_frames": a.paper_best_frames,
+        "delay_paper_within_1_frame": None
+        if a.true_frames is None or a.paper_best_frames is None
+        else float(abs(a.paper_best_frames - a.true_frames) <= 1.0 + 1e-9),
+        "delay_uncertainty_frames": a.uncertainty_frames,
+        "delay_ambiguous": float(a.ambiguous),
         "horizon_frames": result.horizon_frames,
         "rate_hz": rate,
         "n_frames_learn": result.n_frames_learn,
@@ -298,10 +309,25 @@ def result_row(result: Any) -> dict[str, Any]:
         row[f"llr_{tag}"] = p.log_likelihood_ratio
         row[f"aepe_{tag}"] = p.aepe
         row[f"n_components_{tag}"] = p.n_components
+        row[f"coverage90_{tag}"] = p.interval_coverage_90
     row["aepe_naive"] = result.naive_aepe
     for b in result.baselines:
         row[f"reduction_{b.key}"] = b.scores.relative_reduction
         row[f"llr_{b.key}"] = b.scores.log_likelihood_ratio
+        row[f"aepe_{b.key}"] = b.scores.aepe
+    refs = [
+        b.scores.aepe
+        for b in result.baselines
+        if b.key in ("ridge_with_action", "batch_gmm_with_action") and b.scores.aepe is not None
+    ]
+    row["mixture_beats_baselines"] = (
+        None
+        if not refs or result.with_action.aepe is None
+        else float(result.with_action.aepe <= min(refs))
+    )
+    sizes = [r.scores.log_likelihood_ratio for r in result.sweep if r.action]
+    sizes = [v for v in sizes if v is not None and np.isfinite(v)]
+    row["llr_min_over_sizes"] = min(sizes) if sizes else None
     main = result.main
     row["main_anticipator"] = result.main_anticipator
     for k in ("n_bumps", "recall_at_1s", "median_lead_s", "false_alarms_per_min", "pr_auc_2s"):

@@ -383,6 +383,6 @@ class ConditionerCache:
         for part, err, log_h in self._responsibilities(
             rows, in_idx, chosen, marginal, out_idx.size
         ):
-            z = (targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx))
+            z = targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx)
             out[part] = np.einsum("nk,knd->nd", normalise_log(log_h)[0], ndtr(z / sd[:, None]))
         return out
