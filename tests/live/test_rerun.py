@@ -107,3 +107,19 @@ def test_without_rerun_live_runs_headless_and_a_viewer_says_how_to_install(
     assert (
         len(err) == 1 and "pip install 'flowahead[viz]'" in err[0] and err[0].startswith("error:")
     )
+
+
+def test_the_flickers_of_one_contact_are_one_bump_event(tmp_path):
+    from flowahead.anticipation.forecast import Forecast
+    from flowahead.live.session import Tick
+
+    rrd = tmp_path / "bumps.rrd"
+    flow = np.zeros((4, 5, 2))
+    fc = Forecast(flow, np.zeros(0), np.zeros(0, np.int64), 3, dict)
+    pressed = [1, 0, 1, 1, 0, 0, 1] + [0] * 20 + [1]  # one contact, then one 1.4 s later
+    with RerunLog(save=rrd, names=["credit"], width=64, height=48) as log:
+        for n, b in enumerate(pressed):
+            tick = Tick(n, n / 15.0, flow, fc, {"credit": 0.0}, {"credit": np.inf}, "credit", 0)
+            log.tick(tick, bump=bool(b))
+    rows, frames, _ = read_rrd(rrd)["bumps"]
+    assert rows == 2 and frames == [0, 27]

@@ -44,6 +44,7 @@ VIEWERS = ("spawn", "web", "none")
 HOST = "127.0.0.1"
 JPEG_QUALITY = 85
 PATH_EVERY_S = 1.0  # the path polyline is re-logged this often
+BUMP_GAP_S = 1.0
 
 
 class VizNotInstalledError(FlowaheadError, ImportError):
@@ -236,7 +237,7 @@ class RerunLog:
         self._path: list[tuple[float, float]] = []
         self._bumps_xy: list[tuple[float, float]] = []
         self._last_path_time = -np.inf
-        self._released = True
+        self._last_press = -np.inf
         self._closed = False
 
     # ------------------------------------------------------------------ timelines
@@ -269,14 +270,17 @@ class RerunLog:
             if np.isfinite(thr):
                 self.rec.log(f"danger/{name}/threshold", rr.Scalars(float(thr)))
         self.rec.log("model/components", rr.Scalars(float(tick.n_components)))
-        if bump and self._released:
+        # a bump is a press after at least BUMP_GAP_S released (the flickers of one contact
+        # are one event, as in sim.events.bump_events)
+        if bump and tick.time - self._last_press >= BUMP_GAP_S:
             self.rec.log("bumps", rr.TextLog(f"bump at {tick.time:.1f} s", level="WARN"))
             if self._path:
                 self._bumps_xy.append(self._path[-1])
                 self.rec.log(
                     "map/bumps", rr.Points2D(self._bumps_xy, colors=(220, 30, 30), radii=0.08)
                 )
-        self._released = not bump
+        if bump:
+            self._last_press = tick.time
 
     def image(self, image: np.ndarray) -> None:
         """The camera frame at the current time, JPEG-encoded."""
