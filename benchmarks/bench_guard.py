@@ -8,7 +8,7 @@ to 100, 101, 102: seeds 0-49 are for tuning, these are never tuned on. Runs go t
 of ``--workers`` processes.
 
 Run ``python benchmarks/bench_guard.py [--quick] [--worlds 100,101,102] [--minutes 10]
-[--workers 1] [--out guard.json] [--figure guard.png]``.
+[--workers 1] [--out guard.json] [--figure guard.png] [--reuse-unguarded earlier.json]``.
 """
 
 from __future__ import annotations
@@ -83,14 +83,31 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--figure", type=Path, default=None, help="draw the figure (PNG)")
+    parser.add_argument(
+        "--reuse-unguarded",
+        type=Path,
+        default=None,
+        help="take the no-guard runs from an earlier benchmark JSON of the same worlds and "
+        "minutes (driving without the guard does not depend on its settings)",
+    )
     args = parser.parse_args(argv)
     worlds = [int(w) for w in args.worlds.split(",")]
     minutes = args.minutes
     if args.quick:
         worlds, minutes = worlds[:1], 1.0
-    jobs = [(w, minutes, g) for w in worlds for g in (False, True)]
+    reused = []
+    if args.reuse_unguarded is not None:
+        saved = json.loads(args.reuse_unguarded.read_text())
+        saved_runs = saved.get("runs", [])
+        reused = [
+            r
+            for r in saved_runs
+            if not r["guard"] and r["world_seed"] in worlds and r["minutes"] == minutes
+        ]
+    have = {r["world_seed"] for r in reused}
+    jobs = [(w, minutes, g) for w in worlds for g in (False, True) if g or w not in have]
     start = time.perf_counter()
-    runs: list[dict] = []
+    runs: list[dict] = list(reused)
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         for run in as_completed([pool.submit(one_run, *job) for job in jobs]):
             runs.append(run.result())
@@ -103,6 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
         "worlds": worlds,
         "minutes_per_run": minutes,
         "workers": args.workers,
+        "reused_unguarded_from": str(args.reuse_unguarded) if reused else None,
         "cpus": os.cpu_count(),
         "runs": runs,
         "summary": aggregate(runs),

@@ -10,8 +10,9 @@ forecasts and signals).
 
 Everything is learnt online from the first frame: the forecaster, the anticipators, each
 anticipator's alarm threshold (the lowest with at most ``max_false_alarms_per_min`` false
-alarms per minute on the frames seen so far, ``collision_metrics.choose_threshold``, chosen
-again every ``rethreshold_s`` seconds once ``min_bumps`` bumps were seen) and, with
+alarms per minute on the last ``threshold_window_s`` seconds, ``collision_metrics.
+choose_threshold``, chosen again every ``rethreshold_s`` seconds once that window holds
+``min_bumps`` bumps) and, with
 ``main="auto"``, the main anticipator (the highest PR-AUC so far, as the pipeline chooses it
 on its learning run). Until then no threshold is known and no alarm is raised.
 
@@ -132,6 +133,13 @@ class Session:
         Bumps needed before thresholds (and alarms) exist.
     rethreshold_s : float
         Seconds between threshold (and main) updates.
+    threshold_window_s : float or None
+        Thresholds and the main anticipator are chosen on this many last seconds (None:
+        the whole history). The signals' calibration changes while they learn, and early
+        uncalibrated signals would otherwise keep a threshold too high to ever alarm in
+        time (measured on tuning world 3: looming's threshold 0.998 on the whole first
+        2 minutes, 0.60 on their last 40 s, which warned every bump there a second ahead).
+        A window with fewer than ``min_bumps`` bumps keeps the thresholds as they are.
     log : RerunLog, optional
         Where every tick is logged (:class:`flowahead.live.viz.RerunLog`).
 
@@ -163,6 +171,7 @@ class Session:
         max_false_alarms_per_min: float = 1.0,
         min_bumps: int = 2,
         rethreshold_s: float = 20.0,
+        threshold_window_s: float | None = 90.0,
         log: RerunLog | None = None,
     ) -> None:
         self.spec = StreamSpec.of(rate_hz, grid, width, height, camera)
@@ -201,6 +210,13 @@ class Session:
         self.max_false_alarms_per_min = float(max_false_alarms_per_min)
         self.min_bumps = int(min_bumps)
         self.rethreshold_frames = max(1, int(round(rethreshold_s * rate_hz)))
+        if threshold_window_s is not None and not threshold_window_s > 0:
+            raise InvalidParameterError(
+                f"threshold_window_s must be positive or None, got {threshold_window_s}"
+            )
+        self.window_frames = (
+            None if threshold_window_s is None else max(1, int(round(threshold_window_s * rate_hz)))
+        )
         self.log = log
         self._history = _History(signals={name: [] for name in names})
         self.frame = 0
@@ -332,15 +348,16 @@ class Session:
             self.rethreshold()
 
     def rethreshold(self) -> None:
-        """Choose every threshold (and the main anticipator) again on the ticks so far."""
+        """Choose every threshold (and the main anticipator) again on the recent ticks."""
         h = self._history
-        bump = np.asarray(h.bump, dtype=bool)
+        start = 0 if self.window_frames is None else max(0, len(h.bump) - self.window_frames)
+        bump = np.asarray(h.bump[start:], dtype=bool)
         if bump_onsets(bump, self.rate_hz, 1.0).size < self.min_bumps:
             return
-        hidden = np.asarray(h.hidden, dtype=bool)
+        hidden = np.asarray(h.hidden[start:], dtype=bool)
         aucs = {}
         for name, values in h.signals.items():
-            s = np.asarray(values, dtype=np.float64)
+            s = np.asarray(values[start:], dtype=np.float64)
             s[hidden] = np.nan
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
