@@ -36,9 +36,8 @@ def test_an_alarm_while_driving_forward_is_a_stop_then_a_turn_away():
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    reason="not yet met: in the first minutes the online thresholds (chosen on the whole "
-    "history, early uncalibrated signals included) are too high for the guard to stop in "
-    "time; benchmarks/bench_guard.py, 3 min, worlds 100-102 (see the README)",
+    reason="not yet met: the online guard prevents few bumps within minutes "
+    "(benchmarks/bench_guard.py, worlds 100-102 x 3 min: 2.22 against 2.33 bumps/min)",
     strict=False,
 )
 def test_a_guarded_run_bumps_less_than_the_same_seed_unguarded():
