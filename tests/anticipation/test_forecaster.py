@@ -93,8 +93,12 @@ def test_predictive_mixture_agrees_with_log_likelihood(synth):
         fc.log_likelihood(x[t], y[t])[0], rel=1e-6, abs=1e-6
     )
     mix = forecast.predictive
+    # The last component is the global one (weight global_weight); the mean is the
+    # mixture's own, i.e. that of the other components.
+    assert mix.weights[-1] == pytest.approx(fc.global_weight)
+    w = mix.weights[:-1] / mix.weights[:-1].sum()
     np.testing.assert_allclose(
-        np.einsum("k,kd->d", mix.weights, mix.means), forecast.mean.ravel(), atol=1e-8
+        np.einsum("k,kd->d", w, mix.means[:-1]), forecast.mean.ravel(), atol=1e-8
     )
 
 
@@ -121,3 +125,33 @@ def test_warmup_predictive_is_the_naive_density_of_buffered_changes(synth):
     np.testing.assert_allclose(
         forecast.predictive.covariances[0], changes.T @ changes / len(changes), rtol=1e-4
     )
+
+
+def test_the_global_component_bounds_the_loss_on_surprises():
+    """Regression (unseen worlds where the mean likelihood ratio was negative): a law whose
+    outcome is now and then jolted (2% of frames, as contacts do). The mixture alone scores
+    a jolt with a narrow component; with the global component the held-out mean
+    log-likelihood rises and the 90% intervals cover closer to 90%, at no cost in error."""
+    from flowahead.evaluation.prediction_metrics import interval_coverage
+
+    rng = np.random.default_rng(2)
+    n = 5000
+    flow = rng.normal(size=(n, 2))
+    action = rng.integers(0, 5, n)
+    vel = rng.normal(size=(n, 2))
+    onehot = np.eye(5)[action]
+    x = np.concatenate([flow, onehot, vel], axis=1)
+    y = np.tanh(flow @ [[0.8, -0.3], [0.2, 0.5]]) + onehot @ rng.normal(size=(5, 2))
+    y += 0.1 * rng.normal(size=(n, 2))
+    y[rng.random(n) < 0.02] += rng.normal(0, 3, 2)
+    scores = {}
+    for w in (0.0, 0.05):
+        fc = FlowForecaster(1, grid=(1, 1), global_weight=w, warmup=200)
+        fc.partial_fit(x[:4000], y[:4000])
+        ll = fc.log_likelihood(x[4000:], y[4000:])
+        err = np.abs(fc.predict(x[4000:]).reshape(-1, 2) - x[4000:, :2] - y[4000:]).sum(axis=1)
+        cover = interval_coverage(fc.predictive_cdf(x[4000:], y[4000:]))
+        scores[w] = (ll.mean(), cover, err.mean())
+    assert scores[0.05][0] > scores[0.0][0] + 0.01, scores
+    assert abs(scores[0.05][1] - 0.9) <= abs(scores[0.0][1] - 0.9), scores
+    assert scores[0.05][2] <= 1.02 * scores[0.0][2], scores

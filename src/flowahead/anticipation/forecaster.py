@@ -13,6 +13,22 @@ such as an action not yet taken, keeps a usable width). No per-world tuning: the
 left are the novelty level (the paper's) and ``initial_std_scale``, a multiplier of that
 width which sets the model size (about 10 to 450 components for 2.0 to 0.2 on ten minutes
 of the default world; the chi-square novelty level changes the size little).
+
+The global component. The mixture's components are narrow where data were dense, so a
+held-out frame that no component expected (an input far from all of them, a jolt, a
+situation met once) was scored by a component many standard deviations away: on tuning
+worlds (seeds 2, 5, 7; 10 minutes, delays 0.22-0.7 s) the median log-likelihood ratio
+against naive was +12 to +17 nats/frame but the mean fell to +6, +3 and -7, and the 90%
+predictive intervals covered 84-88%. The joint density is therefore
+(1 - w) p_mix(y | x) + w p_global(y | x), a defensive mixture: p_global is the conditional
+of one Gaussian over all the data learnt so far (mixture.RunningGaussian: a linear-Gaussian
+regression of Y on X), with the fixed share w = ``global_weight`` = 0.05. Its broad
+density bounds the loss on an outcome no component expected; the mean prediction is the
+mixture's own (a share that depends on x, the global component's posterior, gives the
+one-hot action dimensions a say through two densities that are degenerate along them).
+On the same three worlds (last quarter held out) the mean ratio became +15.4, +16.6 and
++13.9 (w = 0.01 to 0.1: within 0.4 nats of each other) and the coverage 90%, 88% and 86%;
+the mean, hence the reduction, is unchanged.
 """
 
 from __future__ import annotations
@@ -20,11 +36,17 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.special import ndtr
+from scipy.stats import multivariate_normal
 
 from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
 from flowahead.errors import InvalidParameterError
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
+from flowahead.mixture.running_gaussian import RunningGaussian
+
+DEFAULT_GLOBAL_WEIGHT = 0.05
+_GLOBAL_KEYS = ("global_n", "global_mean", "global_scatter")
 
 _MIN_INITIAL_STD = 0.25
 
@@ -49,12 +71,26 @@ def check_mixture_options(covariance: str, mode: str, mass_threshold: float | No
 class MixturePrediction:
     """Prediction hooks shared by the forecasters whose model is an IncrementalGMM ``model_``.
 
-    Needs ``spec``, ``mode`` and ``mass_threshold`` on the instance.
+    Needs ``spec``, ``mode`` and ``mass_threshold`` on the instance. With a global component
+    (``global_`` learnt, ``global_weight`` w > 0) the predictive density is
+    (1 - w) * p_mix(y | x) + w * p_global(y | x) (module docstring); the mean is the
+    mixture's.
     """
 
     model_: IncrementalGMM | None
     mode: str
     mass_threshold: float | None
+    global_weight: float = 0.0
+    global_: RunningGaussian | None = None
+
+    def _global_part(self, xs: np.ndarray, idx: np.ndarray):
+        """(share (n,), means (n, dy), cov (dy, dy)): the global component's weight in the
+        predictive density and its conditional; None without a global component."""
+        g = self.global_
+        if g is None or self.global_weight <= 0 or g.n_samples_seen_ < 2:
+            return None
+        mean, cov, _ = g.conditional(xs, idx, self.spec.output_idx)
+        return np.full(xs.shape[0], self.global_weight), mean, cov
 
     def _model_predict(self, xs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         return self.model_.predict(
@@ -64,17 +100,39 @@ class MixturePrediction:
     def _model_predictive(
         self, x: np.ndarray, idx: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self.model_.predictive(x, idx, self.spec.output_idx, self.mass_threshold)
+        w, mu, cov = self.model_.predictive(x, idx, self.spec.output_idx, self.mass_threshold)
+        part = self._global_part(x[None], idx)
+        if part is None:
+            return w, mu, cov
+        share, mean, gcov = part
+        return (
+            np.append((1.0 - share[0]) * w, share[0]),
+            np.vstack([mu, mean]),
+            np.concatenate([cov, gcov[None]]),
+        )
 
     def _model_log_predictive(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        return self.model_.log_predictive(
+        ll = self.model_.log_predictive(
             xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
         )
+        part = self._global_part(xs, idx)
+        if part is None:
+            return ll
+        share, mean, cov = part
+        ll_global = multivariate_normal(np.zeros(cov.shape[0]), cov).logpdf(ys - mean)
+        with np.errstate(divide="ignore"):
+            return np.logaddexp(np.log1p(-share) + ll, np.log(share) + ll_global)
 
     def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        return self.model_.marginal_cdf(
+        cdf = self.model_.marginal_cdf(
             xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
         )
+        part = self._global_part(xs, idx)
+        if part is None:
+            return cdf
+        share, mean, cov = part
+        gcdf = ndtr((ys - mean) / np.sqrt(np.diag(cov)))
+        return (1.0 - share)[:, None] * cdf + share[:, None] * gcdf
 
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All components, whatever the mass threshold: rare situations (collisions) live in
@@ -123,6 +181,8 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         Hard cap (merging the smallest), which bounds the per-step cost.
     skip_posterior : float
         Components with posterior below this are not updated (paper 1e-4).
+    global_weight : float
+        Prior weight of the global component (module docstring); 0: the mixture alone.
 
     Attributes
     ----------
@@ -169,6 +229,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         sp_min: float | None = 2.0,
         max_components: int | None = 500,
         skip_posterior: float = 1e-4,
+        global_weight: float = DEFAULT_GLOBAL_WEIGHT,
     ) -> None:
         super().__init__(
             horizon,
@@ -192,7 +253,11 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         self.v_min, self.sp_min = v_min, sp_min
         self.max_components = max_components
         self.skip_posterior = float(skip_posterior)
+        if not 0.0 <= global_weight < 1.0:
+            raise InvalidParameterError(f"global_weight must be in [0, 1), got {global_weight}")
+        self.global_weight = float(global_weight)
         self.model_: IncrementalGMM | None = None
+        self.global_: RunningGaussian | None = None
         # Fail now, not after the warm-up, on options the mixture refuses.
         self._new_model(np.ones(self.spec.dim) if initial_std is None else initial_std)
 
@@ -211,6 +276,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             "sp_min": self.sp_min,
             "max_components": self.max_components,
             "skip_posterior": self.skip_posterior,
+            "global_weight": self.global_weight,
         }
 
     @property
@@ -237,12 +303,26 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         if std is None:
             std = scott_initial_std(np.concatenate([xs, ys], axis=1))
         self.model_ = self._new_model(np.asarray(std) * self.initial_std_scale)
+        self.global_ = RunningGaussian(self.spec.dim) if self.global_weight > 0 else None
 
     def _model_learn(self, x: np.ndarray, y: np.ndarray) -> None:
-        self.model_.learn_one(np.concatenate([x, y]))
+        z = np.concatenate([x, y])
+        self.model_.learn_one(z)
+        if self.global_ is not None:
+            self.global_.learn_one(z)
 
     def _model_state(self) -> dict[str, np.ndarray]:
-        return self.model_.state_arrays()
+        state = self.model_.state_arrays()
+        if self.global_ is not None:
+            g = self.global_.state_arrays()
+            state |= {f"global_{k}": v for k, v in g.items()}
+        return state
 
     def _model_load_state(self, state: dict[str, np.ndarray]) -> None:
-        self.model_ = IncrementalGMM.from_state_arrays(state)
+        own = {k: v for k, v in state.items() if k not in _GLOBAL_KEYS}
+        self.model_ = IncrementalGMM.from_state_arrays(own)
+        self.global_ = None
+        if all(k in state for k in _GLOBAL_KEYS):
+            self.global_ = RunningGaussian.from_state_arrays(
+                {k.removeprefix("global_"): state[k] for k in _GLOBAL_KEYS}
+            )
