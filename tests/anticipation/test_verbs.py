@@ -107,6 +107,7 @@ def test_evaluate_refuses_a_model_that_saw_the_test_frames(rec_path, tmp_path, c
             "action encoding 'bogus'",
         ),
         (["evaluate", "{rec}", "--model", "{rec}", "--out", "{tmp}/m.json"], "not a flowahead"),
+        (["learn", "{rec}", "--out", "{tmp}/m.npz", "--preset", "ribes"], "unknown preset"),
     ],
 )
 def test_bad_input_is_one_line(args, message, rec_path, tmp_path, capsys):
@@ -124,3 +125,20 @@ def test_recording_without_flow_is_refused(rec_path, tmp_path, capsys):
     path = bare.save(tmp_path / "bare.h5")
     assert main(["align", str(path)]) == 2
     assert "flowahead flow" in capsys.readouterr().err
+
+
+def test_learn_with_the_paper_preset_saves_the_papers_configuration(rec_path, tmp_path):
+    model = tmp_path / "paper.npz"
+    assert main(["learn", str(rec_path), "--out", str(model), "--horizon", "4",
+                 "--preset", "paper"]) == 0  # fmt: skip
+    fc = FlowForecaster.load(model)
+    want = FlowForecaster.paper(4).config()
+    got = fc.config()
+    for key in ("covariance", "mode", "mass_threshold", "skip_posterior", "target",
+                "action_encoding", "global_weight", "novelty"):  # fmt: skip
+        assert got[key] == want[key], key
+    assert (got["covariance"], got["mode"], got["mass_threshold"]) == ("block", "map", 0.9)
+    # an explicit option overrides the preset
+    assert main(["learn", str(rec_path), "--out", str(model), "--horizon", "4",
+                 "--preset", "paper", "--mode", "mean"]) == 0  # fmt: skip
+    assert FlowForecaster.load(model).mode == "mean"

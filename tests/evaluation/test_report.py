@@ -208,3 +208,19 @@ def test_simulator_maps_are_embedded_instead_of_the_odometry_path(tmp_path):
     text = report.read_text()
     assert 'id="topdown_learning"' in text and "gone" not in text
     assert not (tmp_path / "fig9_path.png").exists()
+
+
+def test_the_forecaster_is_named_for_what_it_is():
+    from dataclasses import replace
+
+    from flowahead.evaluation.report import model_label
+    from flowahead.evaluation.settings import ModelSettings, RunSettings
+
+    paper = RunSettings(model=ModelSettings.preset("paper"))
+    assert model_label(example_result(settings=paper)) == (
+        "IGMM, the paper's configuration (block, MAP, 90% mass)"
+    )
+    assert model_label(example_result()) == "IGMM, flowahead default (full covariance, GMR mean)"
+    mixed = RunSettings(model=replace(ModelSettings(), covariance="block"))
+    label = model_label(example_result(settings=mixed))
+    assert "paper" not in label and "block covariance, GMR mean" in label

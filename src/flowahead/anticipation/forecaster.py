@@ -183,6 +183,9 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         Components with posterior below this are not updated (paper 1e-4).
     global_weight : float
         Prior weight of the global component (module docstring); 0: the mixture alone.
+    novelty : {"chi2", "likelihood"}
+        The mixture's novelty rule (IncrementalGMM): the chi-square test, or the paper's
+        threshold on every component's density (``novelty_level`` is then that density).
 
     Attributes
     ----------
@@ -230,6 +233,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         max_components: int | None = 500,
         skip_posterior: float = 1e-4,
         global_weight: float = DEFAULT_GLOBAL_WEIGHT,
+        novelty: str = "chi2",
     ) -> None:
         super().__init__(
             horizon,
@@ -256,10 +260,34 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         if not 0.0 <= global_weight < 1.0:
             raise InvalidParameterError(f"global_weight must be in [0, 1), got {global_weight}")
         self.global_weight = float(global_weight)
+        self.novelty = novelty
         self.model_: IncrementalGMM | None = None
         self.global_: RunningGaussian | None = None
         # Fail now, not after the warm-up, on options the mixture refuses.
         self._new_model(np.ones(self.spec.dim) if initial_std is None else initial_std)
+
+    @classmethod
+    def paper(cls, horizon: int, **changes: Any) -> FlowForecaster:
+        """The paper's configuration (Ribes et al. 2012; docs/architecture.md maps each
+        setting to its section): X and Y independent given the component (block
+        covariance), prediction by the MAP of the most probable component among the largest
+        holding 90% of the mass, updates skipped below posterior 1e-4, the change of flow as
+        target, one-hot actions, no global component. ``changes`` override any of them.
+
+        >>> fc = FlowForecaster.paper(7)
+        >>> fc.covariance, fc.mode, fc.mass_threshold, fc.global_weight
+        ('block', 'map', 0.9, 0.0)
+        """
+        options = {
+            "covariance": "block",
+            "mode": "map",
+            "mass_threshold": 0.9,
+            "skip_posterior": 1e-4,
+            "target": "delta",
+            "action_encoding": "onehot",
+            "global_weight": 0.0,
+        }
+        return cls(horizon, **{**options, **changes})
 
     def config(self) -> dict[str, Any]:
         """Constructor arguments (JSON-friendly)."""
@@ -277,6 +305,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             "max_components": self.max_components,
             "skip_posterior": self.skip_posterior,
             "global_weight": self.global_weight,
+            "novelty": self.novelty,
         }
 
     @property
@@ -288,6 +317,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         return IncrementalGMM(
             self.spec.dim,
             initial_std=initial_std,
+            novelty=self.novelty,
             novelty_level=self.novelty_level,
             covariance=self.covariance,
             blocks=self.spec.input_dim if self.covariance == "block" else None,

@@ -194,10 +194,15 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Model file to write (.npz)."),
         horizon: str = typer.Option("auto", help="T in frames, or 'auto' (estimated delay)."),
         action: str = typer.Option("auto", help=ACTION_HELP),
-        covariance: str = typer.Option("full", help="full or block (the paper)."),
-        mode: str = typer.Option("mean", help="mean (regression) or map (the paper)."),
-        novelty_level: float = typer.Option(1e-3, help="Chi-square novelty level beta."),
-        size_scale: float = typer.Option(1.0, help="Initial component width multiplier."),
+        preset: str = typer.Option(
+            "default",
+            help="default (full covariance, GMR mean) or paper (block, MAP, 90% mass, "
+            "one-hot actions); the options below override it.",
+        ),
+        covariance: str = typer.Option(None, help="full or block (the paper)."),
+        mode: str = typer.Option(None, help="mean (regression) or map (the paper)."),
+        novelty_level: float = typer.Option(None, help="Chi-square novelty level beta."),
+        size_scale: float = typer.Option(None, help="Initial component width multiplier."),
         test_minutes: float = typer.Option(
             0.0, help="Leave the last minutes out of learning (for `evaluate`)."
         ),
@@ -210,10 +215,23 @@ def register(app: typer.Typer) -> None:
         from flowahead.evaluation.settings import ModelSettings, RunSettings
         from flowahead.evaluation.stages import make_forecaster
 
+        base = ModelSettings.preset(preset)
         rec = _load(recording)
         train, _ = _split(rec, test_minutes)
+        chosen = {
+            "covariance": covariance,
+            "mode": mode,
+            "novelty_level": novelty_level,
+            "size_scale": size_scale,
+        }
+        if preset == "paper" and action == "auto":
+            action = base.action_encoding
         encoding = _encoding(train, action)
-        model_settings = ModelSettings(encoding, covariance, mode, novelty_level, size_scale)
+        model_settings = replace(
+            base,
+            action_encoding=encoding,
+            **{k: v for k, v in chosen.items() if v is not None},
+        )
         model_settings.validate()  # refuse bad options before the (long) alignment
         settings = replace(RunSettings(), grid=rec.grid, model=model_settings)
 

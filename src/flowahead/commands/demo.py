@@ -107,6 +107,12 @@ def register(app: typer.Typer) -> None:
             help="Use this Recording (real/imported, e.g. from import-bag) instead of simulating.",
         ),
         flow_method: str = typer.Option("dis", "--flow-method", help="dis, farneback or phase."),
+        preset: str = typer.Option(
+            "default",
+            "--preset",
+            help="Forecaster: default (full covariance, GMR mean) or paper (block, MAP, "
+            "90% mass, one-hot actions).",
+        ),
         grid: str = typer.Option("5x4", "--grid", help="Flow grid COLSxROWS."),
         rerun: Path = typer.Option(
             None, "--rerun", help="Also write the held-out run as a Rerun recording FILE.rrd."
@@ -126,6 +132,7 @@ def register(app: typer.Typer) -> None:
             quick=quick,
             minutes=minutes,
             world_seed=world_seed,
+            preset=preset,
             actuation_delay_s=actuation_delay,
             rate_hz=rate,
             recording=recording,

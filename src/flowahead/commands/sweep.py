@@ -57,6 +57,11 @@ def register(app: typer.Typer) -> None:
             metavar="GLOB",
             help="Also run on these Recordings (a glob, e.g. 'runs/*.h5').",
         ),
+        preset: str = typer.Option(
+            "default",
+            "--preset",
+            help="Forecaster of every cell: default or paper (--set values override it).",
+        ),
         minutes: float = typer.Option(10.0, "--minutes", help="Learning minutes per cell."),
         test_minutes: float = typer.Option(3.0, "--test-minutes", help="Held-out minutes."),
         out: Path = typer.Option(Path("flowahead-sweep"), "--out", help="Sweep folder."),
@@ -83,7 +88,7 @@ def register(app: typer.Typer) -> None:
 
         from rich.console import Console
 
-        from flowahead.evaluation.settings import RunSettings
+        from flowahead.evaluation.settings import ModelSettings, RunSettings
         from flowahead.evaluation.sweep import (
             CELLS,
             expand_recordings,
@@ -97,7 +102,12 @@ def register(app: typer.Typer) -> None:
         world_list = parse_list(worlds, "--worlds", int) if worlds else ()
         delay_list = parse_list(delays, "--delays") if world_list else ()
         recs = expand_recordings(recordings) if recordings else ()
-        base = replace(RunSettings(), minutes=minutes, test_minutes=test_minutes)
+        base = replace(
+            RunSettings(),
+            minutes=minutes,
+            test_minutes=test_minutes,
+            model=ModelSettings.preset(preset),
+        )
         cells = plan(
             base,
             worlds=world_list,

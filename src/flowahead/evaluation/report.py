@@ -525,12 +525,25 @@ def settings_rows(result: RunResult) -> list[list[Any]]:
     ]
 
 
+def _configuration(m: Any) -> tuple[Any, ...]:
+    return (m.covariance, m.mode, m.mass_threshold, m.global_weight)
+
+
 def model_label(result: RunResult) -> str:
-    """What the main forecaster is, named honestly (the paper's is block / MAP / 90%)."""
+    """What the main forecaster is, named honestly: "the paper's configuration" only when its
+    covariance, prediction, mass threshold and global component are the paper's
+    (settings.ModelSettings.preset("paper"))."""
+    from flowahead.evaluation.settings import ModelSettings
+
     m = result.settings.model
-    cov = "full covariance" if m.covariance == "full" else "block covariance (the paper's)"
-    mode = "GMR mean" if m.mode == "mean" else "MAP component (the paper's)"
-    return f"IGMM online, {cov}, {mode}, novelty {m.novelty_level:g}"
+    if _configuration(m) == _configuration(ModelSettings.preset("paper")):
+        return "IGMM, the paper's configuration (block, MAP, 90% mass)"
+    if _configuration(m) == _configuration(ModelSettings.preset("default")):
+        return "IGMM, flowahead default (full covariance, GMR mean)"
+    cov = "full covariance" if m.covariance == "full" else "block covariance"
+    mode = "GMR mean" if m.mode == "mean" else "MAP component"
+    mass = "" if m.mass_threshold is None else f", {m.mass_threshold:.0%} mass"
+    return f"IGMM, {cov}, {mode}{mass}, novelty {m.novelty_level:g}"
 
 
 def baseline_rows(result: RunResult) -> list[list[Any]]:

@@ -21,6 +21,8 @@ from flowahead.grid import DEFAULT_GRID, Grid
 ACTION_ENCODINGS = ("auto", "onehot", "command")
 COVARIANCES = ("full", "block")
 MODES = ("mean", "map")
+NOVELTIES = ("chi2", "likelihood")
+PRESETS = ("default", "paper")
 
 
 def _positive(name: str, value: float) -> None:
@@ -91,7 +93,17 @@ class ModelSettings:
     see :meth:`for_commands`. ``size_scale`` multiplies the data-chosen initial width of new
     components (the model size knob); ``novelty_level`` is the chi-square novelty test's
     beta. ``use_velocity`` None (the default): the measured velocity enters X where the
-    learning run has one (a robot without wheel odometry records NaN).
+    learning run has one (a robot without wheel odometry records NaN). ``mass_threshold``:
+    predict from the largest components holding this share of the mass (None: all);
+    ``global_weight``: the predictive density's global component (0: none); ``novelty``:
+    "chi2" or the paper's "likelihood" threshold (``novelty_level`` is then the density).
+
+    :meth:`preset` gives the named configurations: "default" (flowahead's: full covariance,
+    regression mean) and "paper" (Ribes et al.: block covariance, MAP of the most probable
+    component, 90% mass, one-hot actions, no global component).
+
+    >>> ModelSettings.preset("paper").covariance, ModelSettings.preset("paper").mode
+    ('block', 'map')
     """
 
     action_encoding: str = "auto"
@@ -100,16 +112,45 @@ class ModelSettings:
     novelty_level: float = 1e-3
     size_scale: float = 1.0
     use_velocity: bool | None = None
+    mass_threshold: float | None = None
+    global_weight: float = 0.05
+    novelty: str = "chi2"
+
+    @classmethod
+    def preset(cls, name: str) -> ModelSettings:
+        """The named configuration ("default" or "paper"; docs/architecture.md maps the
+        paper's to its sections)."""
+        _choice("preset", name, PRESETS)
+        if name == "paper":
+            return cls(
+                action_encoding="onehot",
+                covariance="block",
+                mode="map",
+                mass_threshold=0.9,
+                global_weight=0.0,
+            )
+        return cls()
 
     def validate(self) -> None:
         _choice("action encoding", self.action_encoding, ACTION_ENCODINGS)
         _choice("covariance", self.covariance, COVARIANCES)
         _choice("mode", self.mode, MODES)
-        if not 0.0 < self.novelty_level < 1.0:
+        _choice("novelty", self.novelty, NOVELTIES)
+        if self.novelty == "chi2" and not 0.0 < self.novelty_level < 1.0:
             raise InvalidParameterError(
                 f"novelty level must lie in (0, 1), got {self.novelty_level}"
             )
+        if not self.novelty_level > 0:
+            raise InvalidParameterError(f"novelty level must be positive, got {self.novelty_level}")
         _positive("size scale", self.size_scale)
+        if self.mass_threshold is not None and not 0.0 < self.mass_threshold <= 1.0:
+            raise InvalidParameterError(
+                f"mass threshold must lie in (0, 1], got {self.mass_threshold}"
+            )
+        if not 0.0 <= self.global_weight < 1.0:
+            raise InvalidParameterError(
+                f"global weight must lie in [0, 1), got {self.global_weight}"
+            )
 
     def for_commands(self, command: Any) -> ModelSettings:
         """These settings with "auto" resolved for a run's commanded (v, w)."""
@@ -140,6 +181,9 @@ class ModelSettings:
             "mode": self.mode,
             "novelty_level": self.novelty_level,
             "initial_std_scale": self.size_scale,
+            "mass_threshold": self.mass_threshold,
+            "global_weight": self.global_weight,
+            "novelty": self.novelty,
         }
 
 
@@ -221,6 +265,7 @@ class RunSettings:
         minutes: float | None = None,
         recording: Path | None = None,
         world_seed: int | None = None,
+        preset: str | None = None,
         actuation_delay_s: float | None = None,
         rate_hz: float | None = None,
         grid: Grid | str | tuple[int, int] | None = None,
@@ -256,6 +301,8 @@ class RunSettings:
             )
         if grid is not None:
             given["grid"] = Grid.of(grid)
+        if preset is not None:
+            given["model"] = ModelSettings.preset(preset)
         base = cls(**given)
         if quick:
             base = replace(

@@ -8,7 +8,8 @@ chosen inputs (``predict``, ``predictive``, ``log_predictive``) and persists its
 (``state_arrays`` / ``from_state_arrays`` as named arrays, ``save`` / ``load`` as an .npz).
 Modules: igmm (the learner), store (component arrays), screening (the bounded Mahalanobis
 pass), numerics (rank-one updates, exact precisions), conditioning (GMR and its factor
-cache), capping (the max_components rule), persistence, validation. Only igmm holds the
+cache), capping (the max_components rule), persistence, validation, running_gaussian
+(one Gaussian over all the data: the forecasters' global component). Only igmm holds the
 learner's state: the other modules take a ComponentStore and plain values, and none
 imports igmm (tests/mixture/test_structure.py).
 """
