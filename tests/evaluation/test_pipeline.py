@@ -18,6 +18,24 @@ from flowahead.grid import Grid
 from flowahead.io import ACTION_COMMANDS, Recording, RecordingWriter
 
 
+def test_any_simulated_robot_and_its_metrics_record_it():
+    """demo --actuation-delay / --rate: the simulated robot's delay and rate, in metrics.json."""
+    from flowahead.evaluation.results import example_result
+
+    s = RunSettings.resolve(world_seed=104, actuation_delay_s=0.47, rate_hz=10.0)
+    assert (s.source.world_seed, s.source.actuation_delay_s, s.source.rate_hz) == (104, 0.47, 10)
+    assert RunSettings.resolve(actuation_delay_s=0.2).source.world_seed == 0
+    run = example_result(settings=s, rate_hz=10.0).metrics()["run"]
+    assert (run["world_seed"], run["actuation_delay_s"], run["rate_hz"]) == (104, 0.47, 10.0)
+    assert run["simulated"] is True
+    paper = RunSettings.resolve(preset="paper")
+    assert (paper.model.covariance, paper.model.mode, paper.model.mass_threshold) == (
+        "block",
+        "map",
+        0.9,
+    )
+
+
 def test_quick_settings_and_explicit_minutes():
     quick = RunSettings.resolve(quick=True)
     assert (quick.minutes, quick.test_minutes, quick.quick) == (2.0, 1.0, True)
@@ -32,6 +50,10 @@ def test_quick_settings_and_explicit_minutes():
         ({"flow_method": "lk"}, "unknown flow"),
         ({"recording": "/no/such.h5"}, "recording not found"),
         ({"world_seed": -1}, "world seed"),
+        ({"actuation_delay_s": -0.1}, "actuation delay"),
+        ({"rate_hz": 0}, "rate_hz"),
+        ({"recording": "x.h5", "actuation_delay_s": 0.3}, "a recording has its own"),
+        ({"preset": "ribes"}, "unknown preset"),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_message(kw, message):
