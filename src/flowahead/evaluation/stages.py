@@ -26,7 +26,6 @@ from flowahead.evaluation.protocols import (
     learnt_naive,
     model_size_sweep,
     run_stream,
-    score_trace,
     stream_pairs,
 )
 from flowahead.evaluation.results import Alignment, LearningCurve, ModelRow, Prediction
@@ -169,7 +168,9 @@ def learn_stage(
     write_json(
         folder / "learn.json",
         {
-            "with_action": asdict(Prediction.of(score_trace(trace, test))),
+            # the held-out trace learnt nothing, so its scores are held_out_scores' (tested
+            # equal); the batch form also gives the predictive intervals' coverage
+            "with_action": asdict(Prediction.of(held_out_scores(models[0], test, naive))),
             "without_action": asdict(Prediction.of(held_out_scores(models[1], test, naive))),
             "naive_aepe": held_out_scores(naive, test, naive, loglik=False).aepe,
             "collision": per,
