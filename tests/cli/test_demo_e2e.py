@@ -24,6 +24,19 @@ def _check_run(out):
     assert metrics["collision"]["n_bumps"] > 0
     assert 0 <= metrics["flow"]["aepe_vs_ground_truth"] < 2.0
     assert metrics["timing"]["flow_ms_per_frame"] > 0
+    pred = metrics["prediction"]
+    refs = ("naive", "ridge", "batch_gmm", "paper")
+    keys = ["naive"] + [
+        f"{r}_{side}" for r in refs[1:] for side in ("with_action", "without_action")
+    ]
+    for key in keys:
+        assert {"aepe", "relative_reduction", "log_likelihood_ratio"} <= set(pred["baselines"][key])
+    assert set(pred["paper_configuration"]) == {"with_action", "without_action"}
+    assert 0.0 <= pred["with_action"]["interval_coverage_90"] <= 1.0
+    assert align["uncertainty_frames"] >= 0 and isinstance(align["ambiguous"], bool)
+    lo, hi = metrics["collision"]["recall_at_1s_ci"]
+    assert 0.0 <= lo <= metrics["collision"]["recall_at_1s"] <= hi <= 1.0
+    assert metrics["run"]["simulated"] and metrics["run"]["actuation_delay_s"] == 0.4
     report = out / "report.html"
     assert check_report(report) == []
     assert report.read_text().count("<img ") >= 8

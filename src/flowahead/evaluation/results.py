@@ -208,6 +208,7 @@ class RunResult:
         main = per[self.main_anticipator]
         src = self.settings.source
         simulated = hasattr(src, "world_seed")
+        paper = {r.key: r.scores for r in self.baselines if r.key.startswith("paper_")}
         return {
             "run": {
                 "source": self.source,
@@ -240,6 +241,12 @@ class RunResult:
                 "with_action": _prediction_entry(self.with_action),
                 "without_action": _prediction_entry(self.without_action),
                 "baselines": {r.key: _prediction_entry(r.scores) for r in self.baselines},
+                "paper_configuration": {
+                    side: _prediction_entry(paper[f"paper_{side}"])
+                    for side in ("with_action", "without_action")
+                }
+                if {"paper_with_action", "paper_without_action"} <= set(paper)
+                else None,
             },
             "collision": {k: main[k] for k in COLLISION_CONTRACT}
             | {

@@ -9,7 +9,7 @@ and measures on the held-out run, never learnt from.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -224,13 +224,16 @@ def baselines_stage(
     horizon: int,
     n_components: int,
 ) -> None:
-    """Offline references on the same features: ridge regression and a batch mixture.
+    """References on the same features: the paper's configuration of the online mixture
+    (learnt pair by pair, settings.ModelSettings.preset("paper")), ridge regression and a
+    batch mixture.
 
     The batch mixture gets as many components as the online model with action and is fitted
     by EM on at most ``batch_pairs`` pairs spread over the run (EM on all of them costs
     minutes); ridge regression sees every pair.
     """
     from flowahead.anticipation.baselines import BatchGMMForecaster, RidgeForecaster
+    from flowahead.evaluation.settings import ModelSettings
     from flowahead.progress import track
 
     k = max(1, int(n_components))
@@ -245,6 +248,18 @@ def baselines_stage(
         }
         ridge = RidgeForecaster(horizon, **same)
         batch = BatchGMMForecaster(horizon, n_components=k, **same)
+        paper = replace(ModelSettings.preset("paper"), action_encoding=s.model.action_encoding)
+        options = paper.forecaster_options(with_action=enc != "none")
+        options["use_velocity"] = same["use_velocity"]
+        jobs.append(
+            (
+                "IGMM, the paper's configuration (block, MAP, 90% mass)",
+                f"paper_{side}",
+                enc,
+                FlowForecaster(horizon, grid=s.grid, **options),
+                None,
+            )
+        )
         jobs += [
             ("ridge regression", f"ridge_{side}", enc, ridge, None),
             (
@@ -255,11 +270,12 @@ def baselines_stage(
                 s.batch_pairs,
             ),
         ]
-    jobs.sort(key=lambda j: j[1].startswith("batch"))  # ridge rows first, as in the report
+    order = ("paper", "ridge", "batch")  # as in the report
+    jobs.sort(key=lambda j: order.index(j[1].split("_")[0]))
     rows = []
     for name, key, enc, model, max_pairs in track(jobs, "offline baselines"):
         scores, seconds = fit_and_score(model, learn, test, naive, max_pairs=max_pairs)
-        mixture = key.startswith("batch")
+        mixture = key.startswith(("batch", "paper"))
         rows.append(
             ModelRow(name, key, enc != "none", Prediction.of(scores, mixture=mixture), seconds)
         )
