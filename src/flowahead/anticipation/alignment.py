@@ -308,7 +308,6 @@ class _Pairs:
     t: np.ndarray
     y: np.ndarray
     state: np.ndarray
-    skip: int
 
 
 def _scored_pairs(
@@ -336,7 +335,7 @@ def _scored_pairs(
     if use_velocity:
         vel = np.asarray(recording.velocity, dtype=np.float64)[t - 1]
         state.append(vel / np.maximum(np.std(vel, axis=0), 1e-6))
-    return _Pairs(t, y, np.concatenate(state, axis=1), skip)
+    return _Pairs(t, y, np.concatenate(state, axis=1))
 
 
 def _scaled_action(recording: Recording, rows: np.ndarray, encoding: str) -> np.ndarray:

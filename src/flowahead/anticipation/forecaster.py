@@ -84,13 +84,12 @@ class MixturePrediction:
     global_: RunningGaussian | None = None
 
     def _global_part(self, xs: np.ndarray, idx: np.ndarray):
-        """(share (n,), means (n, dy), cov (dy, dy)): the global component's weight in the
-        predictive density and its conditional; None without a global component."""
+        """(means (n, dy), cov (dy, dy)) of the global component given x, which has the
+        weight ``global_weight`` in the predictive density; None without one."""
         g = self.global_
         if g is None or self.global_weight <= 0 or g.n_samples_seen_ < 2:
             return None
-        mean, cov, _ = g.conditional(xs, idx, self.spec.output_idx)
-        return np.full(xs.shape[0], self.global_weight), mean, cov
+        return g.conditional(xs, idx, self.spec.output_idx)
 
     def _model_predict(self, xs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         return self.model_.predict(
@@ -104,9 +103,10 @@ class MixturePrediction:
         part = self._global_part(x[None], idx)
         if part is None:
             return w, mu, cov
-        share, mean, gcov = part
+        mean, gcov = part
+        share = self.global_weight
         return (
-            np.append((1.0 - share[0]) * w, share[0]),
+            np.append((1.0 - share) * w, share),
             np.vstack([mu, mean]),
             np.concatenate([cov, gcov[None]]),
         )
@@ -118,10 +118,10 @@ class MixturePrediction:
         part = self._global_part(xs, idx)
         if part is None:
             return ll
-        share, mean, cov = part
+        mean, cov = part
         ll_global = multivariate_normal(np.zeros(cov.shape[0]), cov).logpdf(ys - mean)
-        with np.errstate(divide="ignore"):
-            return np.logaddexp(np.log1p(-share) + ll, np.log(share) + ll_global)
+        w = self.global_weight
+        return np.logaddexp(np.log1p(-w) + ll, np.log(w) + ll_global)
 
     def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
         cdf = self.model_.marginal_cdf(
@@ -130,9 +130,9 @@ class MixturePrediction:
         part = self._global_part(xs, idx)
         if part is None:
             return cdf
-        share, mean, cov = part
+        mean, cov = part
         gcdf = ndtr((ys - mean) / np.sqrt(np.diag(cov)))
-        return (1.0 - share)[:, None] * cdf + share[:, None] * gcdf
+        return (1.0 - self.global_weight) * cdf + self.global_weight * gcdf
 
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All components, whatever the mass threshold: rare situations (collisions) live in

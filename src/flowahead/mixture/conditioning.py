@@ -296,6 +296,15 @@ class ConditionerCache:
         cond = self.conditional(in_idx, out_idx, marginal)
         return rows, in_idx, out_idx, chosen, marginal, cond
 
+    def _targets(self, Y: Any, rows: np.ndarray, out_idx: np.ndarray) -> np.ndarray:
+        """Y checked as output rows, one per input row."""
+        targets = as_samples(Y, out_idx.size, self.store.dtype, name="Y")
+        if targets.shape[0] != rows.shape[0]:
+            raise DataError(
+                f"X and Y must have the same number of rows ({rows.shape[0]} != {targets.shape[0]})"
+            )
+        return targets
+
     def predict(
         self, X, input_idx, output_idx, mode: str, mass_threshold, *, screen: bool
     ) -> np.ndarray:
@@ -346,11 +355,7 @@ class ConditionerCache:
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
-        targets = as_samples(Y, out_idx.size, self.store.dtype, name="Y")
-        if targets.shape[0] != rows.shape[0]:
-            raise DataError(
-                f"X and Y must have the same number of rows ({rows.shape[0]} != {targets.shape[0]})"
-            )
+        targets = self._targets(Y, rows, out_idx)
         prec_out, logdet_out = cond["prec_out"][chosen], cond["logdet_out"][chosen]
         out = np.empty(rows.shape[0])
         for part, err, log_h in self._responsibilities(
@@ -373,11 +378,7 @@ class ConditionerCache:
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
-        targets = as_samples(Y, out_idx.size, self.store.dtype, name="Y")
-        if targets.shape[0] != rows.shape[0]:
-            raise DataError(
-                f"X and Y must have the same number of rows ({rows.shape[0]} != {targets.shape[0]})"
-            )
+        targets = self._targets(Y, rows, out_idx)
         sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
         out = np.empty((rows.shape[0], out_idx.size))
         for part, err, log_h in self._responsibilities(

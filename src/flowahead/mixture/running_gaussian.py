@@ -31,7 +31,7 @@ class RunningGaussian:
     >>> rng = np.random.default_rng(0)
     >>> x = rng.normal(size=5000)
     >>> g = RunningGaussian(2).partial_fit(np.c_[x, 3 * x + rng.normal(0, 0.5, 5000)])
-    >>> mean, cov, log_px = g.conditional(np.array([[1.0]]), [0], [1])
+    >>> mean, cov = g.conditional(np.array([[1.0]]), [0], [1])
     >>> round(float(mean[0, 0]), 1), round(float(np.sqrt(cov[0, 0])), 2)
     (3.0, 0.5)
     """
@@ -66,24 +66,16 @@ class RunningGaussian:
 
     def conditional(
         self, X: np.ndarray, input_idx: Any, output_idx: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For rows X on ``input_idx``: the conditional means (n, dy), the conditional
-        covariance (dy, dy) and log p(x) of the input marginal (n,)."""
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """For rows X on ``input_idx``: the conditional means (n, dy) and the conditional
+        covariance (dy, dy)."""
         i, o = np.asarray(input_idx), np.asarray(output_idx)
         cov, mu = self.covariance_, self.mean_
-        c_ii = cov[np.ix_(i, i)]
-        chol = np.linalg.cholesky(c_ii)
         err = np.asarray(X, dtype=np.float64) - mu[i]
-        sol = np.linalg.solve(chol, err.T)  # (dx, n)
-        log_px = -0.5 * (
-            np.sum(sol * sol, axis=0)
-            + 2.0 * np.sum(np.log(np.diag(chol)))
-            + i.size * np.log(2.0 * np.pi)
-        )
-        gain = np.linalg.solve(c_ii, cov[np.ix_(i, o)]).T  # (dy, dx)
+        gain = np.linalg.solve(cov[np.ix_(i, i)], cov[np.ix_(i, o)]).T  # (dy, dx)
         mean = mu[o] + err @ gain.T
         cond = cov[np.ix_(o, o)] - gain @ cov[np.ix_(i, o)]
-        return mean, (cond + cond.T) / 2.0, log_px
+        return mean, (cond + cond.T) / 2.0
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """The whole state as arrays (from_state_arrays inverts it)."""
