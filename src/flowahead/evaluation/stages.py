@@ -155,7 +155,10 @@ def learn_stage(
     train = run_stream(
         models[0], learn, score=False, on_tick=curve, description="learning", **common
     )
-    trace = run_stream(models[0], test, learn=False, description="held-out run", **common)
+    # scored below in batch form (held_out_scores), so the trace need not score
+    trace = run_stream(
+        models[0], test, learn=False, score=False, description="held-out run", **common
+    )
     per, main = collision_scores(train.signals, learn.bump, trace.signals, test.bump, spec.rate_hz)
     models[0].save(folder / "with_action.npz")
     models[1].save(folder / "without_action.npz")
@@ -168,8 +171,8 @@ def learn_stage(
     write_json(
         folder / "learn.json",
         {
-            # the held-out trace learnt nothing, so its scores are held_out_scores' (tested
-            # equal); the batch form also gives the predictive intervals' coverage
+            # the held-out run learns nothing, so these are its tick-by-tick scores (tested
+            # equal), with the predictive intervals' coverage
             "with_action": asdict(Prediction.of(held_out_scores(models[0], test, naive))),
             "without_action": asdict(Prediction.of(held_out_scores(models[1], test, naive))),
             "naive_aepe": held_out_scores(naive, test, naive, loglik=False).aepe,
