@@ -292,6 +292,26 @@ def test_cells_that_differ_only_in_the_model_share_their_data_and_delay(
         run_sweep(out, base=FAST, recordings=good[1:], collect=True)
 
 
+def test_a_later_sweep_in_the_folder_reuses_the_data_of_an_earlier_one(
+    tmp_path, recordings, client
+):
+    # One cell per sweep (no group shares data within a sweep): the second sweep's cell
+    # differs in its model only, as after an edit of the model stages' code, and finds its
+    # data in the folder's data store instead of making it again.
+    good, _ = recordings
+    out = tmp_path / "sweep"
+    first = run_sweep(out, base=FAST, recordings=good[:1], client=client, report=False)
+    (stage,) = (out / "data").glob("data-import-*")
+    assert first.records[0]["metrics"]["data_reused"] is False
+    sets = parse_sets(["size_scale=0.5"])
+    second = run_sweep(out, base=FAST, recordings=good[:1], sets=sets, client=client, report=False)
+    assert second.ran == 1 and second.records[0]["metrics"]["data_reused"] is True
+    assert list((out / "data").glob("data-import-*")) == [stage]
+    for r in (*first.records, *second.records):
+        (linked,) = (out / CELLS / r["key"] / "cache").glob("data-import-*/learn/run.h5")
+        assert os.path.samefile(linked, stage / "learn" / "run.h5")
+
+
 def test_a_worker_killed_mid_cell_is_retried_and_nothing_half_written_is_read(tmp_path, recordings):
     good, _ = recordings
     out = tmp_path / "sweep"

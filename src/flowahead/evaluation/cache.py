@@ -162,6 +162,15 @@ class StageCache:
     ----------
     root : path-like
         Cache folder (created on demand).
+    store : path-like, optional
+        A second cache that holds the stages named by ``stored`` for many caches, e.g.
+        every cell of a sweep folder, whatever code version their other stages ran: such
+        a stage is looked up and built there and hard-linked (copied across devices) into
+        ``root``. A stage's key names the code it runs, so a store never hands back what
+        other code made.
+    stored : callable, optional
+        Which stage names live in the store (default: the data stages,
+        :func:`is_data_stage`).
 
     Examples
     --------
@@ -172,17 +181,68 @@ class StageCache:
     ('9', False)
     >>> cache.run("square", {"x": 3}, lambda d: 1 / 0).reused   # found: nothing recomputed
     True
+
+    Two caches sharing a store build a data stage once:
+
+    >>> store = tempfile.mkdtemp()
+    >>> one, two = StageCache(tempfile.mkdtemp(), store), StageCache(tempfile.mkdtemp(), store)
+    >>> one.run("data-learn", {"w": 1}, lambda d: (d / "run.txt").write_text("r")).reused
+    False
+    >>> found = two.run("data-learn", {"w": 1}, lambda d: 1 / 0)
+    >>> found.reused, found.path.parent == two.root, found.file("run.txt").read_text()
+    (True, True, 'r')
     """
 
-    def __init__(self, root: str | os.PathLike[str]) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        store: str | os.PathLike[str] | None = None,
+        stored: Callable[[str], bool] | None = None,
+    ) -> None:
         self.root = Path(root)
+        self.store = None if store is None else StageCache(store)
+        self.stored = stored or is_data_stage
+
+    def build_root(self, name: str) -> Path:
+        """The folder a stage named ``name`` is built in (the store's, for a data stage)."""
+        return self._home(name).root
+
+    def _home(self, name: str) -> StageCache:
+        return self.store if self.store is not None and self.stored(name) else self
 
     def folder(self, name: str, key: str) -> Path:
         """Where the stage with this name and key lives once finished."""
         return self.root / f"{name}-{key[:16]}"
 
     def lookup(self, name: str, key: str) -> Stage | None:
-        """The finished stage with this key, or None."""
+        """The finished stage with this key (here, or in the store for a data stage), or
+        None."""
+        found = self._lookup_here(name, key)
+        home = self._home(name)
+        if found is not None or home is self:
+            return found
+        stored = home._lookup_here(name, key)
+        return None if stored is None else self._adopt(stored)
+
+    def _adopt(self, stage: Stage) -> Stage:
+        """A stage of the store, linked into this cache (atomically: a link folder is
+        renamed into place)."""
+        final = self.folder(stage.name, stage.key)
+        if not (final / MANIFEST).is_file():
+            tmp = final.with_name(f".{final.name}.link-{os.getpid()}")
+            shutil.rmtree(tmp, ignore_errors=True)
+            self.root.mkdir(parents=True, exist_ok=True)
+            try:
+                shutil.copytree(stage.path, tmp, copy_function=os.link)
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)
+                shutil.copytree(stage.path, tmp)
+            if final.exists():  # an unfinished folder in the way
+                shutil.rmtree(final)
+            os.replace(tmp, final)
+        return Stage(stage.name, stage.key, final, stage.reused, stage.seconds)
+
+    def _lookup_here(self, name: str, key: str) -> Stage | None:
         folder = self.folder(name, key)
         manifest = folder / MANIFEST
         if not manifest.is_file():
@@ -212,6 +272,9 @@ class StageCache:
         found = self.lookup(name, key)
         if found is not None:
             return found
+        home = self._home(name)
+        if home is not self:  # a data stage: built in the store, then linked here
+            return self._adopt(home.run(name, params, build, inputs))
         final = self.folder(name, key)
         tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)

@@ -250,7 +250,7 @@ def _simulate_pair(cache: StageCache, learn_p: dict, test_p: dict) -> tuple[Stag
     """The learning run here and, at the same time, the held-out run in a second process."""
     child = None
     if cache.lookup("data-test", stage_key("data-test", test_p)) is None:
-        child = _start_child_simulation(cache.root, "data-test", test_p)
+        child = _start_child_simulation(cache.build_root("data-test"), "data-test", test_p)
     try:
         learn = cache.run("data-learn", learn_p, lambda d: simulate_run(d, learn_p))
         if child is not None:

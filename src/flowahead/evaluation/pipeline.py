@@ -42,8 +42,18 @@ from flowahead.io.actions import ACTION_NAMES
 from flowahead.progress import say
 
 
-def run(settings: RunSettings, out: str | Path, *, report: bool = False) -> RunResult:
+def run(
+    settings: RunSettings,
+    out: str | Path,
+    *,
+    report: bool = False,
+    data_store: str | Path | None = None,
+) -> RunResult:
     """Run every stage of ``settings`` (reusing cached ones) and write the run folder.
+
+    ``data_store``: a cache folder the stages that read the data alone (the data and the
+    delay estimate, :func:`depends_on_data_alone`) are looked up and built in, shared by
+    many runs (a sweep's DIR/data; see :class:`~flowahead.evaluation.cache.StageCache`).
 
     Examples
     --------
@@ -69,7 +79,7 @@ def run(settings: RunSettings, out: str | Path, *, report: bool = False) -> RunR
     wall = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cache = StageCache(out / "cache")
+    cache = StageCache(out / "cache", data_store, stored=depends_on_data_alone)
     built: list[Stage] = []
     learn, test, settings, alignment = prepare(cache, settings, built)
     inputs = [st for st in built if is_data_stage(st.name)]
@@ -144,6 +154,18 @@ def prepare(
     )
     built.append(align)
     return learn, test, settings, Alignment.from_dict(read_json(align.file("align.json")))
+
+
+def depends_on_data_alone(stage_name: str) -> bool:
+    """Whether a stage reads nothing but the data: the data stages and the alignment
+    (:func:`prepare`'s), which a sweep's cells share through its data store.
+
+    >>> depends_on_data_alone("data-learn"), depends_on_data_alone("align")
+    (True, True)
+    >>> depends_on_data_alone("learn")
+    False
+    """
+    return is_data_stage(stage_name) or stage_name == "align"
 
 
 def _rows(rows: list[dict]) -> tuple[ModelRow, ...]:

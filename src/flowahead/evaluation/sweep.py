@@ -408,31 +408,22 @@ def build_data(settings_dict: dict[str, Any], data_dir: str) -> list[str] | None
     return [st.path.name for st in built]
 
 
-def _link_stages(data_dir: str, names: Sequence[str], cache: Path) -> None:
-    """Hard-link finished data stages into a cell's stage cache (copies across devices)."""
-    for name in names:
-        src, dst = Path(data_dir) / name, cache / name
-        try:
-            shutil.copytree(src, dst, copy_function=os.link)
-        except OSError:
-            shutil.rmtree(dst, ignore_errors=True)
-            shutil.copytree(src, dst)
-
-
 def run_cell(
     settings_dict: dict[str, Any],
     cells_dir: str,
     key: str,
-    data: Sequence[str] | None = None,
+    after: Any = None,
     data_dir: str | None = None,
 ) -> dict[str, Any]:
     """Run one cell on a worker and move its folder into ``cells_dir/key``.
 
-    ``data``: the names of data stages under ``data_dir`` (:func:`build_data`) that this
-    cell reuses instead of simulating again. Returns the cell record (also written as
-    cell.json): status "ok" (the metrics are read from its results.json, see
-    :func:`finished`) or "failed" with the error's last line (the traceback is in
-    error.txt). A finished cell already there is returned as it is.
+    ``data_dir``: the sweep folder's data store, where the cell's data stages are found
+    (built there by :func:`build_data`, whose result ``after`` is, or by an earlier sweep
+    in this folder at any code version of the model stages) or built and kept for later
+    cells and sweeps. Returns the cell record (also written as cell.json): status "ok"
+    (the metrics are read from its results.json, see :func:`finished`) or "failed" with
+    the error's last line (the traceback is in error.txt). A finished cell already there
+    is returned as it is.
     """
     _set_worker_environment()
     final = Path(cells_dir) / key
@@ -451,9 +442,7 @@ def run_cell(
     try:
         from flowahead.evaluation.pipeline import run
 
-        if data and data_dir:
-            _link_stages(data_dir, data, tmp / "cache")
-        result = run(RunSettings.from_dict(settings_dict), tmp)
+        result = run(RunSettings.from_dict(settings_dict), tmp, data_store=data_dir)
         record |= {"status": "ok", "error": None, "pipeline_wall_s": result.wall_s}
     except Exception as exc:
         (tmp / ERROR_TXT).write_text(traceback.format_exc())
@@ -689,8 +678,10 @@ def _run_cells(
 ) -> dict[str, dict[str, Any]]:
     """Submit the cells, follow them with a progress bar, return their records.
 
-    The data of the cells in ``shared_groups`` (groups of :func:`data_group` with several
-    cells in the sweep) are built once, in DIR/data, and linked into each of them.
+    Every cell finds or builds its data stages in DIR/data, the sweep folder's data store
+    (kept across sweeps and code versions of the model stages); those of the cells in
+    ``shared_groups`` (groups of :func:`data_group` with several cells in the sweep) are
+    built there first, once, before their cells start.
     """
     from distributed import wait
 
