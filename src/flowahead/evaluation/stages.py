@@ -57,8 +57,26 @@ def align_params(s: RunSettings) -> dict[str, Any]:
         "max_delay_s": s.max_delay_s,
         "n_modes": ALIGN_FLOW_MODES,
         "action_encoding": s.model.action_encoding,
-        "v": code_version(),
+        "v": code_version(*ALIGN_CODE),
     }
+
+
+#: What the delay estimate runs (editing the forecaster, the anticipators or the live
+#: loop keeps it).
+ALIGN_CODE = (
+    "anticipation/alignment",
+    "anticipation/features",
+    "mixture",
+    "io",
+    "grid",
+    "files",
+    "errors",
+    "parallel",
+    "progress",
+    "evaluation/stages",
+    "evaluation/results",
+    "evaluation/settings",
+)
 
 
 def align_recording(learn: Recording, s: RunSettings, *, progress: bool = True) -> Alignment:
