@@ -24,55 +24,19 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("FLOWAHEAD_NO_PROGRESS", "1")
 
-GOAL_BUMP_REDUCTION = 0.7
-GOAL_DISTANCE_KEPT = 0.7
-
 
 def one_run(world: int, minutes: float, guard: bool) -> dict:
-    from flowahead.live import LiveSettings, run_live
+    from flowahead.live import LiveSettings
+    from flowahead.live.comparison import one_run as live_run
 
-    start = time.perf_counter()
-    summary = run_live(
-        LiveSettings(world_seed=world, minutes=minutes, guard=guard, realtime=False),
-        progress=False,
-    )
-    wall = time.perf_counter() - start
+    run = live_run(LiveSettings(world_seed=world, minutes=minutes, guard=guard))
     print(
-        f"world {world} guard {'on' if guard else 'off'}: {summary.bumps} bumps, "
-        f"{summary.distance_m:.0f} m, {summary.stops} stops ({wall:.0f} s)",
+        f"world {world} guard {'on' if guard else 'off'}: {run['bumps']} bumps, "
+        f"{run['distance_m']:.0f} m, {run['stops']} stops ({run['wall_s']:.0f} s)",
         file=sys.stderr,
         flush=True,
     )
-    return {**summary.to_dict(), "wall_s": wall}
-
-
-def aggregate(runs: list[dict]) -> dict:
-    """Totals per condition and the guard's ratios to no guard."""
-    out: dict = {}
-    for name, guard in (("no_guard", False), ("guard", True)):
-        rs = [r for r in runs if r["guard"] is guard]
-        minutes = sum(r["minutes"] for r in rs)
-        out[name] = {
-            "minutes": minutes,
-            "bumps": sum(r["bumps"] for r in rs),
-            "bumps_per_min": sum(r["bumps"] for r in rs) / minutes if minutes else None,
-            "distance_m": sum(r["distance_m"] for r in rs),
-            "stops": sum(r["stops"] for r in rs),
-            "false_stops": sum(r["false_stops"] for r in rs),
-            "false_stops_per_min": sum(r["false_stops"] for r in rs) / minutes if minutes else None,
-        }
-    g, n = out["guard"], out["no_guard"]
-    reduction = 1.0 - g["bumps_per_min"] / n["bumps_per_min"] if n["bumps_per_min"] else None
-    kept = g["distance_m"] / n["distance_m"] if n["distance_m"] else None
-    out["bump_reduction"] = reduction
-    out["distance_kept"] = kept
-    out["goals"] = {
-        "bump_reduction_at_least": GOAL_BUMP_REDUCTION,
-        "distance_kept_at_least": GOAL_DISTANCE_KEPT,
-        "bump_reduction_met": reduction is not None and reduction >= GOAL_BUMP_REDUCTION,
-        "distance_kept_met": kept is not None and kept >= GOAL_DISTANCE_KEPT,
-    }
-    return out
+    return run
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -115,6 +79,8 @@ def main(argv: list[str] | None = None) -> dict:
                 from flowahead.files import write_json
 
                 write_json(args.out.with_suffix(".partial.json"), {"runs": runs})
+    from flowahead.evaluation.guard_comparison import summarise_guard
+
     runs.sort(key=lambda r: (r["world_seed"], r["guard"]))
     result = {
         "worlds": worlds,
@@ -123,7 +89,7 @@ def main(argv: list[str] | None = None) -> dict:
         "reused_unguarded_from": str(args.reuse_unguarded) if reused else None,
         "cpus": os.cpu_count(),
         "runs": runs,
-        "summary": aggregate(runs),
+        "summary": summarise_guard(runs),
         "wall_s": time.perf_counter() - start,
         "command": " ".join(
             [Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]
@@ -134,7 +100,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.out is not None:
         write_json(args.out, result)
     if args.figure is not None:
-        from flowahead.live.figures import save_guard_figure
+        from flowahead.evaluation.guard_comparison import save_guard_figure
 
         save_guard_figure(result, args.figure)
     print(json.dumps(result, indent=2))

@@ -49,6 +49,15 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "the paper vs this run" in printed and "report:" in printed
     first = _check_run(out)
+    # The guard section: the run's own world and horizon driven without and with the guard
+    guard = json.loads((out / "guard.json").read_text())
+    runs = [(r["world_seed"], r["guard"], r["minutes"], r["frames"]) for r in guard["runs"]]
+    assert runs == [(0, False, 1.0, 900), (0, True, 1.0, 900)]
+    assert guard["settings"]["horizon"] == first["prediction"]["horizon_frames"]
+    assert guard["settings"]["actuation_delay_s"] == 0.4
+    assert guard["summary"]["no_guard"]["stops"] == 0
+    assert (out / "fig10_guard.png").is_file()
+    assert "Anticipation in the loop: the guard" in (out / "report.html").read_text()
     # Same arguments: every stage comes from the cache and the numbers are the same.
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     stages = json.loads((out / "results.json").read_text())["result"]["stages"]

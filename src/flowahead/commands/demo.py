@@ -7,6 +7,9 @@ from typing import Any
 
 import typer
 
+#: Minutes of each live run of the demo's guard comparison.
+DEFAULT_GUARD_MINUTES = 3.0
+
 
 def _value(value: Any, digits: int = 3) -> str:
     if value is None:
@@ -117,6 +120,12 @@ def register(app: typer.Typer) -> None:
         rerun: Path = typer.Option(
             None, "--rerun", help="Also write the held-out run as a Rerun recording FILE.rrd."
         ),
+        guard_minutes: float = typer.Option(
+            None,
+            "--guard-minutes",
+            help="Minutes of each of the two live runs (guard on and off) in the report's "
+            "guard section, on the simulated world (default 3; --quick: 1; 0: none).",
+        ),
     ) -> None:
         """Reproduce the paper end to end: data, flow, alignment, learning, collisions, report.
 
@@ -139,7 +148,22 @@ def register(app: typer.Typer) -> None:
             flow_method=flow_method,
             grid=grid,
         )
-        result = run(settings, out, report=True)
+        from flowahead.errors import InvalidParameterError
+
+        if guard_minutes is None:
+            guard_minutes = 1.0 if quick else DEFAULT_GUARD_MINUTES
+        if not guard_minutes >= 0:
+            raise InvalidParameterError(f"--guard-minutes must be at least 0, got {guard_minutes}")
+        result = run(settings, out)
+        if settings.simulated and guard_minutes > 0:
+            from flowahead.live.comparison import guard_for_run
+            from flowahead.progress import say
+
+            say(f"guard: the world driven {guard_minutes:g} min with and without the guard")
+            guard_for_run(out, result, guard_minutes)
+        from flowahead.evaluation.report import build_report
+
+        build_report(out)
         console = Console()
         console.print(summary_table(result))
         console.print(verdict_table(result))

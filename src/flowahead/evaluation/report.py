@@ -24,8 +24,9 @@ from matplotlib.figure import Figure
 
 from flowahead.evaluation import figures as F
 from flowahead.evaluation.figure_data import floor_vertical_flow
+from flowahead.evaluation.guard_comparison import GUARD_JSON
 from flowahead.evaluation.results import FigureData, RunResult, load_run
-from flowahead.files import atomic_path
+from flowahead.files import atomic_path, read_json
 
 REPORT_HTML = "report.html"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -660,10 +661,90 @@ def sweep_table_rows(result: RunResult) -> list[list[Any]]:
     ]
 
 
+GUARD_PNG = "fig10_guard.png"
+
+
+def guard_rows(guard: Mapping[str, Any]) -> list[list[Any]]:
+    """The guard comparison's table: per world and condition, then the ratios."""
+    rows = [
+        [
+            r["world_seed"],
+            "guard" if r["guard"] else "no guard",
+            r["minutes"],
+            r["bumps"],
+            r["bumps_per_min"],
+            r["distance_m"],
+            r["stops"],
+            r["false_stops_per_min"],
+        ]
+        for r in guard["runs"]
+    ]
+    s = guard["summary"]
+    goals = s["goals"]
+
+    def met(name: str) -> str:
+        return "met" if goals[f"{name}_met"] else "not met"
+
+    rows.append(
+        [
+            "all",
+            "guard / no guard",
+            "",
+            f"{_fmt(s['bump_reduction'], 2)} fewer per minute (goal "
+            f"{goals['bump_reduction_at_least']:g}: {met('bump_reduction')})",
+            "",
+            f"{_fmt(s['distance_kept'], 2)} kept (goal {goals['distance_kept_at_least']:g}: "
+            f"{met('distance_kept')})",
+            "",
+            "",
+        ]
+    )
+    return rows
+
+
+def _guard_section(run_dir: Path, guard: Mapping[str, Any]) -> list[str]:
+    s = guard["settings"]
+    parts = [
+        "<h2>Anticipation in the loop: the guard</h2>",
+        "<p>The same simulated room and robot driven twice by the same operator for "
+        f"{s['minutes']:g} minutes with the learner in the loop (<code>flowahead live</code>, "
+        "everything learnt online from the first frame, horizon T = "
+        f"{s['horizon']}): once as it is, once with the guard, which replaces a forward "
+        "command by a stop and a turn away whenever the main danger signal crosses its "
+        "online threshold. A false stop is a stop with more than 0.9 m of free corridor "
+        "ahead. benchmarks/bench_guard.py measures the same over several worlds.</p>",
+    ]
+    header = [
+        "world",
+        "condition",
+        "minutes",
+        "bumps",
+        "bumps/min",
+        "distance (m)",
+        "stops",
+        "false stops/min",
+    ]
+    parts.append(html_table(header, guard_rows(guard)))
+    if (run_dir / GUARD_PNG).is_file():
+        parts.append(
+            figure_html(
+                run_dir / GUARD_PNG,
+                "10. Guard against no guard",
+                "Bumps per minute, distance travelled and false stops per minute of the two runs.",
+            )
+        )
+    return parts
+
+
 def render_html(
-    run_dir: Path, result: RunResult, figs: FigureData, drawn: list[tuple[FigureSpec, Path]]
+    run_dir: Path,
+    result: RunResult,
+    figs: FigureData,
+    drawn: list[tuple[FigureSpec, Path]],
+    guard: Mapping[str, Any] | None = None,
 ) -> str:
-    """The report page for a run folder whose figures are already written."""
+    """The report page for a run folder whose figures are already written (``guard``: the
+    run's guard comparison, ``flowahead.live.comparison.guard_for_run``)."""
     metrics = result.metrics()
     title = "flowahead: sensory anticipation of optical flow, reproduced"
     subtitle = (
@@ -738,6 +819,8 @@ def render_html(
             parts.append(
                 figure_html(run_dir / item["file"], item["heading"], item.get("caption", ""))
             )
+    if guard is not None:
+        parts += _guard_section(run_dir, guard)
     parts.append("<h2>All metrics (metrics.json)</h2>")
     parts.append(html_table(["section", "metric", "value"], _metrics_rows(metrics)))
     if result.stages:
@@ -772,7 +855,15 @@ def build_report(run_dir: str | os.PathLike[str]) -> Path:
             (run_dir / spec.filename).unlink(missing_ok=True)  # stale from an earlier build
             continue
         drawn.append((spec, F.save_figure(fig, run_dir / spec.filename)))
-    page = render_html(run_dir, result, figs, drawn)
+    guard = None
+    if (run_dir / GUARD_JSON).is_file():
+        from flowahead.evaluation.guard_comparison import save_guard_figure
+
+        guard = read_json(run_dir / GUARD_JSON)
+        save_guard_figure(guard, run_dir / GUARD_PNG)
+    else:
+        (run_dir / GUARD_PNG).unlink(missing_ok=True)
+    page = render_html(run_dir, result, figs, drawn, guard)
     with atomic_path(run_dir / REPORT_HTML) as tmp:
         tmp.write_text(page, encoding="utf-8")
     return run_dir / REPORT_HTML

@@ -1,4 +1,11 @@
-"""The guard benchmark's figure, a pure function of benchmarks/bench_guard.py's JSON."""
+"""Guard against no guard on the same worlds: the summary and the figure.
+
+Pure functions of the runs' live summaries (``flowahead.live.LiveSummary.to_dict()``, one
+per world and condition), as benchmarks/bench_guard.py and ``flowahead demo`` write them:
+:func:`summarise_guard` totals each condition and gives the guard's ratios against the
+goals of issue 14 (at least 70% fewer bumps per minute, at least 70% of the distance kept),
+:func:`guard_figure` draws them per world.
+"""
 
 from __future__ import annotations
 
@@ -10,12 +17,66 @@ import numpy as np
 
 from flowahead.errors import DataError
 
+#: The file a run folder holds its guard comparison in (the report draws it as figure 10).
+GUARD_JSON = "guard.json"
+GOAL_BUMP_REDUCTION = 0.7
+GOAL_DISTANCE_KEPT = 0.7
 COLOURS = {False: "#8a8a8a", True: "#1f77b4"}
 PANELS = (
     ("bumps_per_min", "bumps per minute"),
     ("distance_m", "distance travelled (m)"),
     ("false_stops_per_min", "false stops per minute"),
 )
+
+
+def summarise_guard(runs: list[Mapping[str, Any]]) -> dict[str, Any]:
+    """Totals per condition (``no_guard``, ``guard``) and the guard's ratios to no guard.
+
+    Bumps and false stops per minute are totals over the total minutes (pooled over the
+    worlds); ``bump_reduction`` is 1 - guarded / unguarded bumps per minute and
+    ``distance_kept`` the guarded share of the unguarded distance.
+
+    >>> runs = [{"world_seed": 1, "guard": g, "minutes": 10.0, "bumps": b,
+    ...          "distance_m": d, "stops": s, "false_stops": f}
+    ...         for g, b, d, s, f in ((False, 20, 100.0, 0, 0), (True, 5, 90.0, 12, 2))]
+    >>> s = summarise_guard(runs)
+    >>> s["guard"]["bumps_per_min"], s["bump_reduction"], s["distance_kept"]
+    (0.5, 0.75, 0.9)
+    >>> s["goals"]["bump_reduction_met"], s["goals"]["distance_kept_met"]
+    (True, True)
+    """
+    out: dict[str, Any] = {}
+    for name, guard in (("no_guard", False), ("guard", True)):
+        rs = [r for r in runs if bool(r["guard"]) is guard]
+        minutes = sum(float(r["minutes"]) for r in rs)
+        bumps = sum(int(r["bumps"]) for r in rs)
+        false_stops = sum(int(r["false_stops"]) for r in rs)
+        out[name] = {
+            "runs": len(rs),
+            "minutes": minutes,
+            "bumps": bumps,
+            "bumps_per_min": bumps / minutes if minutes else None,
+            "distance_m": sum(float(r["distance_m"]) for r in rs),
+            "stops": sum(int(r["stops"]) for r in rs),
+            "false_stops": false_stops,
+            "false_stops_per_min": false_stops / minutes if minutes else None,
+        }
+    g, n = out["guard"], out["no_guard"]
+    reduction = (
+        1.0 - g["bumps_per_min"] / n["bumps_per_min"]
+        if n["bumps_per_min"] and g["bumps_per_min"] is not None
+        else None
+    )
+    kept = g["distance_m"] / n["distance_m"] if n["distance_m"] and g["runs"] else None
+    out["bump_reduction"] = reduction
+    out["distance_kept"] = kept
+    out["goals"] = {
+        "bump_reduction_at_least": GOAL_BUMP_REDUCTION,
+        "distance_kept_at_least": GOAL_DISTANCE_KEPT,
+        "bump_reduction_met": reduction is not None and reduction >= GOAL_BUMP_REDUCTION,
+        "distance_kept_met": kept is not None and kept >= GOAL_DISTANCE_KEPT,
+    }
+    return out
 
 
 def guard_table(bench: Mapping[str, Any]) -> dict[str, dict[int, dict[str, float]]]:
