@@ -15,7 +15,7 @@ from flowahead.anticipation import FlowForecaster
 from flowahead.anticipation.anticipator import StreamSpec, make_anticipator
 from flowahead.camera import Intrinsics
 from flowahead.errors import DataError, InvalidParameterError
-from flowahead.evaluation.collision_metrics import choose_threshold
+from flowahead.evaluation.collision_metrics import bump_onsets, choose_threshold
 from flowahead.evaluation.example_data import example_recording
 from flowahead.evaluation.protocols import run_stream
 from flowahead.io import Recording
@@ -111,3 +111,34 @@ def test_bad_input_is_refused_in_one_error():
         Session(rate_hz=15.0, width=64, height=48, main="radar")
     with pytest.raises(DataError, match="flow must be"):
         session.step_flow(np.zeros((2, 2, 2)), (0.3, 0.0), (0.3, 0.0), False)
+
+
+def test_a_window_mostly_censored_keeps_the_thresholds(recording):
+    # Censored ticks are those the guard acted on, where the signal was high: without
+    # them the false alarms are under-counted, so a mostly censored window must not move
+    # the thresholds (each stop would otherwise lower them and bring more stops).
+    rec = recording
+    options = {"rethreshold_s": 10.0, "threshold_window_s": 20.0, "min_bumps": 1}
+    every, window = 150, 300  # frames at 15 Hz
+    stream = [(t % rec.n_frames) for t in range(2 * rec.n_frames)]
+    guarded = _session(rec, **options)
+    before = None
+    for n, t in enumerate(stream):
+        if n >= 600 and n % 30 == 0:  # from frame 600 on, a guarded stop every 2 s
+            guarded.censor()
+        guarded.step_flow(
+            rec.flow[t],
+            rec.command[t],
+            rec.velocity[t],
+            bool(rec.bump[t]),
+            action=int(rec.action[t]),
+        )
+        if n == 599:  # the last choice before the stops (window 300-599: the bump at 590)
+            before = dict(guarded.thresholds)
+    assert all(np.isfinite(v) for v in before.values())
+    assert guarded.thresholds == before
+    last = (len(stream) // every) * every
+    hidden = np.asarray(guarded._history.hidden[last - window : last])
+    assert hidden.mean() > 0.5  # the last choice saw a mostly censored window
+    # and held a bump, so without the rule it would have chosen again
+    assert bump_onsets(rec.bump[stream][last - window : last], rec.rate_hz, 1.0).size >= 1

@@ -48,6 +48,8 @@ if TYPE_CHECKING:
 #: Seconds after an intervention during which the outcome is unknown (the anticipators'
 #: label horizon is 2 s, the false-alarm look-ahead 3 s).
 CENSOR_S = 3.0
+#: Thresholds are not chosen again on a window more censored than this.
+MAX_HIDDEN_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -348,22 +350,36 @@ class Session:
             self.rethreshold()
 
     def rethreshold(self) -> None:
-        """Choose every threshold (and the main anticipator) again on the recent ticks."""
+        """Choose every threshold again on the recent ticks, and the main anticipator on
+        all of them.
+
+        Censored ticks (after a guarded stop) are left out. They are the ticks where the
+        signal was high, so what remains under-counts false alarms: where they are more
+        than half of the window, the thresholds stay as they are (otherwise each stop
+        would lower them and bring more stops). The main anticipator is chosen by PR-AUC
+        over every uncensored tick so far (a window's few bumps make its PR-AUC noisy).
+        """
         h = self._history
         start = 0 if self.window_frames is None else max(0, len(h.bump) - self.window_frames)
         bump = np.asarray(h.bump[start:], dtype=bool)
+        hidden = np.asarray(h.hidden[start:], dtype=bool)
         if bump_onsets(bump, self.rate_hz, 1.0).size < self.min_bumps:
             return
-        hidden = np.asarray(h.hidden[start:], dtype=bool)
-        aucs = {}
+        if hidden.mean() > MAX_HIDDEN_SHARE:
+            return
         for name, values in h.signals.items():
             s = np.asarray(values[start:], dtype=np.float64)
             s[hidden] = np.nan
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
             )
-            aucs[name] = pr_auc(s, bump, self.rate_hz)
         if self.auto_main:
+            every = np.asarray(h.bump, dtype=bool)
+            seen = ~np.asarray(h.hidden, dtype=bool)
+            aucs = {}
+            for name, values in h.signals.items():
+                s = np.where(seen, np.asarray(values, dtype=np.float64), np.nan)
+                aucs[name] = pr_auc(s, every, self.rate_hz)
             names = list(aucs)
             finite = [i for i, n in enumerate(names) if np.isfinite(aucs[n])]
             if finite:

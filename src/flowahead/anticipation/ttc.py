@@ -1,0 +1,191 @@
+"""Collision anticipation from the time to contact alone (the ``"ttc"`` anticipator).
+
+A camera translating toward a surface sees the image expand at the rate 1 / tau, the
+inverse time to contact (:mod:`flowahead.anticipation.looming`). This anticipator reads a
+single number per tick, the largest expansion rate over the grid's rows, smoothed over a
+few ticks, of the flow now and (by default) of the forecast flow T ahead, which sees an
+approach the action is about to make. Its signal is P(a bump onset within the horizon)
+from an online logistic regression on that number alone whose slope is kept positive:
+faster expansion always means more danger, so the ranking of ticks, and with it every
+alarm threshold, is fixed by the physics from the first tick, and learning only calibrates
+the probability. Few bumps are needed, which is what a robot that must learn online (and a
+guard that hides what it prevented) has.
+
+It shares :class:`~flowahead.anticipation.looming.LoomingAnticipator`'s labels (a released
+tick is a positive when a bump onset follows within the horizon, a negative once the
+horizon passes without one; contact ticks are neither) and its interface; only the
+features and the sign of the slope differ.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from flowahead.anticipation.anticipator import StreamSpec
+from flowahead.anticipation.looming import LoomingAnticipator, cell_offsets, expansion_rates
+from flowahead.errors import DataError, InvalidParameterError
+from flowahead.grid import Grid
+
+#: Initial calibration: P = sigmoid(SLOPE * (expansion - CENTRE)) (expansion in 1/s, before
+#: standardisation is known: a tau of 2.5 s or less reads as even odds).
+INITIAL_CENTRE = 0.4
+
+
+class ExpansionFeatures:
+    """The largest row expansion rate of the flow now (and of the forecast), smoothed.
+
+    Parameters
+    ----------
+    grid : (rows, cols)
+        Flow grid shape.
+    width, height : int
+        Image size in pixels.
+    cx, cy : float
+        Principal point in pixels.
+    rate_hz : float
+        Frame rate.
+    smooth_frames : int
+        Ticks averaged (default 3).
+    use_forecast : bool
+        Take the larger of the expansion now and that of the forecast flow given to
+        :meth:`step`.
+
+    Examples
+    --------
+    >>> feats = ExpansionFeatures((4, 5), 320, 240, 159.5, 119.5, 15.0, smooth_frames=1)
+    >>> xs = np.array([-128.0, -64.0, 0.0, 64.0, 128.0])
+    >>> flow = np.zeros((4, 5, 2)); flow[..., 0] = 0.02 * xs   # du/dx = 0.02 per frame
+    >>> round(float(feats.step(flow, np.zeros(2))[0]), 6)   # 0.02 x 15 Hz
+    0.3
+    """
+
+    n_features = 1
+
+    def __init__(
+        self,
+        grid: tuple[int, int],
+        width: int,
+        height: int,
+        cx: float,
+        cy: float,
+        rate_hz: float,
+        smooth_frames: int = 3,
+        use_forecast: bool = False,
+    ) -> None:
+        if rate_hz <= 0:
+            raise InvalidParameterError(f"rate_hz must be positive, got {rate_hz}")
+        if smooth_frames < 1:
+            raise InvalidParameterError(f"smooth_frames must be at least 1, got {smooth_frames}")
+        self.grid = Grid.of(grid)
+        self.rate_hz = float(rate_hz)
+        self.smooth_frames = int(smooth_frames)
+        self.use_forecast = bool(use_forecast)
+        self._x, self._y = cell_offsets(self.grid, width, height, cx, cy)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the smoothing history."""
+        self._now: deque[float] = deque(maxlen=self.smooth_frames)
+        self._ahead: deque[float] = deque(maxlen=self.smooth_frames)
+
+    def _largest(self, flow: np.ndarray) -> float:
+        du_dx, _ = expansion_rates(flow, self._x, self._y, self.rate_hz)
+        return float(du_dx.max())
+
+    def step(
+        self, flow: np.ndarray, velocity: np.ndarray, forecast: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The feature of this tick (advances the history): shape (1,)."""
+        self._now.append(self._largest(flow))
+        value = float(np.mean(self._now))
+        if self.use_forecast:
+            if forecast is None:
+                raise DataError("use_forecast=True needs the forecast flow grid")
+            self._ahead.append(self._largest(forecast))
+            value = max(value, float(np.mean(self._ahead)))
+        return np.array([value])
+
+
+class TimeToContactAnticipator(LoomingAnticipator):
+    """P(bump within the horizon) from the smoothed largest expansion rate, monotone.
+
+    Parameters are :class:`~flowahead.anticipation.looming.LoomingAnticipator`'s (without
+    ``use_components``); ``features`` is an :class:`ExpansionFeatures`.
+
+    Examples
+    --------
+    >>> spec = StreamSpec.of(15.0, Grid(4, 5), 320, 240)
+    >>> ttc = TimeToContactAnticipator.for_stream(spec, use_forecast=False)
+    >>> xs = np.array([-128.0, -64.0, 0.0, 64.0, 128.0])
+    >>> far, near = np.zeros((4, 5, 2)), np.zeros((4, 5, 2))
+    >>> near[..., 0] = 0.05 * xs   # expanding at 0.75 / s: tau 1.3 s
+    >>> v = np.array([0.3, 0.0])
+    >>> a = [ttc.update(far, 1, v, bump=False) for _ in range(5)]
+    >>> b = [ttc.update(near, 1, v, bump=False) for _ in range(5)]
+    >>> a[-1] < 0.5 < b[-1]     # the physics ranks ticks before any bump is seen
+    True
+    """
+
+    name = "ttc"
+
+    def __init__(self, features: ExpansionFeatures, horizon_frames: int = 30, **options: Any):
+        if options.get("use_components"):
+            raise InvalidParameterError("the ttc anticipator reads no mixture components")
+        super().__init__(features, horizon_frames, **options)  # type: ignore[arg-type]
+        self.coef_[:] = 0.0
+        self.intercept_ = 0.0
+
+    def _standardise(self, x: np.ndarray) -> np.ndarray:
+        # The raw rate, centred on INITIAL_CENTRE and scaled by its running spread: the
+        # logistic sees one physically meaningful number from the first tick.
+        if self._n < 2:
+            return x - INITIAL_CENTRE
+        sd = float(np.sqrt(self._m2[0] / (self._n - 1)))
+        return (x - INITIAL_CENTRE) / max(sd, 1e-3)
+
+    def _predict(self, x: np.ndarray, slots: np.ndarray, p: np.ndarray) -> float:
+        z = self._standardise(x)
+        slope = max(float(self.coef_[0]), 0.0) + self.min_slope
+        logit = np.clip(slope * float(z[0]) + self.intercept_, -30.0, 30.0)
+        return float(1.0 / (1.0 + np.exp(-logit)))
+
+    def _learn(self, x: np.ndarray, slots: np.ndarray, p: np.ndarray, label: float) -> None:
+        super()._learn(x, slots, p, label)
+        self.coef_[0] = max(float(self.coef_[0]), 0.0)  # the slope stays positive
+
+    #: The smallest slope (per standard deviation of the rate): the signal never ignores it.
+    min_slope = 0.5
+
+    @classmethod
+    def for_recording(  # type: ignore[override]
+        cls,
+        grid: tuple[int, int],
+        width: int,
+        height: int,
+        cx: float,
+        cy: float,
+        rate_hz: float,
+        *,
+        horizon_s: float = 2.0,
+        min_gap_s: float = 1.0,
+        use_forecast: bool = False,
+        **options: float,
+    ) -> TimeToContactAnticipator:
+        """An anticipator for a stream's camera and grid, time scales in seconds."""
+        feats = ExpansionFeatures(grid, width, height, cx, cy, rate_hz, use_forecast=use_forecast)
+        return cls(
+            feats,
+            horizon_frames=max(1, int(round(horizon_s * rate_hz))),
+            min_gap_frames=int(round(min_gap_s * rate_hz)),
+            **options,
+        )
+
+    @classmethod
+    def for_stream(
+        cls, spec: StreamSpec, *, use_forecast: bool = True, **options: Any
+    ) -> TimeToContactAnticipator:
+        """:meth:`for_recording` for a stream; by default it reads the forecast flow too."""
+        return super().for_stream(spec, use_forecast=use_forecast, **options)  # type: ignore[return-value]
