@@ -47,7 +47,7 @@ def test_registry_names_every_anticipator_class():
 
 def _array_level(a, flow, velocity, bump, forecast):
     """The same tick through each class's own array-level call."""
-    if a.name == "looming":
+    if a.name in ("looming", "ttc"):
         return a.update_arrays(flow, velocity, bump, forecast=forecast.mean)
     return a.update_components(forecast.activations, forecast.component_ids, bump)
 

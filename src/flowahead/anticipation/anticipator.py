@@ -153,13 +153,15 @@ def make_anticipator(name: str, spec: StreamSpec, **options: Any) -> Anticipator
 
 
 def anticipators() -> dict[str, type[Anticipator]]:
-    """Every anticipator class by name: credit, td, looming."""
+    """Every anticipator class by name: credit, td, looming, ttc."""
     from flowahead.anticipation.collision import CollisionAnticipator
     from flowahead.anticipation.looming import LoomingAnticipator
     from flowahead.anticipation.td import TDCollisionValue
+    from flowahead.anticipation.ttc import TimeToContactAnticipator
 
-    return {c.name: c for c in (CollisionAnticipator, TDCollisionValue, LoomingAnticipator)}
+    classes = (CollisionAnticipator, TDCollisionValue, LoomingAnticipator, TimeToContactAnticipator)
+    return {c.name: c for c in classes}
 
 
-ANTICIPATOR_NAMES = ("credit", "td", "looming")
+ANTICIPATOR_NAMES = ("credit", "td", "looming", "ttc")
 """Names accepted by :func:`make_anticipator` (the order the demo reports them in)."""

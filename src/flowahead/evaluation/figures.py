@@ -476,6 +476,7 @@ def collision_figure(
     horizon_frames: int | None = None,
     signal_td: np.ndarray | None = None,
     signal_looming: np.ndarray | None = None,
+    signal_ttc: np.ndarray | None = None,
     threshold_of: str = "credit",
 ) -> Figure:
     """Paper figure 6: collision signal with bump events, observed and predicted flow, actions.
@@ -499,7 +500,9 @@ def collision_figure(
     signal_td : ndarray (n,), optional
         The TD(lambda) value, drawn as a second line.
     signal_looming : ndarray (n,), optional
-        The looming (time-to-contact) anticipator's signal, drawn as a third line.
+        The looming anticipator's signal, drawn as a third line.
+    signal_ttc : ndarray (n,), optional
+        The time-to-contact anticipator's signal, drawn as a fourth line.
     threshold_of : str
         Which anticipator the threshold belongs to (named in the legend).
     """
@@ -513,6 +516,8 @@ def collision_figure(
         ax_sig.plot(time, signal_td, c="#8c564b", lw=1.0, alpha=0.8, label="TD(λ) value")
     if signal_looming is not None:
         ax_sig.plot(time, signal_looming, c="#ff7f0e", lw=1.5, label="looming (now + forecast)")
+    if signal_ttc is not None:
+        ax_sig.plot(time, signal_ttc, c="#2ca02c", lw=1.2, label="time to contact (ttc)")
     for i, tb in enumerate(np.asarray(bump_times, float)):
         ax_sig.axvline(tb, c="#d62728", lw=1.5, label="bump" if i == 0 else None)
     if threshold is not None:

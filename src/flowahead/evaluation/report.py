@@ -198,6 +198,7 @@ def _fig_collision(result, figs, arrays):
         horizon_frames=result.horizon_frames,
         signal_td=signal.get("td"),
         signal_looming=signal.get("looming"),
+        signal_ttc=signal.get("ttc"),
         threshold_of=result.main_anticipator,
     )
 
@@ -294,8 +295,9 @@ FIGURES: tuple[FigureSpec, ...] = (
         "6. Anticipating collisions",
         "The minute of the held-out run with the most bumps. Top: collision signal (credit "
         "assigned to mixture components active before bumps), the TD(λ) value and, beyond "
-        "the paper, the looming signal (time to contact of the flow now and of the flow "
-        "forecast T frames ahead), with bumps as red lines. Middle: observed vertical "
+        "the paper, the looming signal (a logistic model of looming features of the flow "
+        "now and of the flow forecast T frames ahead) and the time-to-contact signal (the "
+        "largest expansion rate of those flows alone, monotone), with bumps as red lines. Middle: observed vertical "
         "floor flow and the flow predicted T frames earlier. Bottom: the action driven.",
         _fig_collision,
         lambda r, f: NO_EVENTS if not r.main.n_bumps else "no anticipator signal was saved",

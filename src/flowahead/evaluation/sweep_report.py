@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES
 from flowahead.evaluation.figures import save_figure
 from flowahead.evaluation.report import REPORT_CSS, figure_html, html_table
 from flowahead.files import atomic_path, read_json
@@ -276,7 +277,7 @@ def anticipators_figure(summary: dict[str, Any]) -> Figure | None:
         (("recall_at_1s", "recall at 1 s (pooled)"), ("pr_auc_2s", "PR-AUC 2 s (pooled)"))
     ):
         ax = fig.add_subplot(1, 2, i + 1)
-        names = [(f"{a}_{metric}", a) for a in ("credit", "td", "looming")]
+        names = [(f"{a}_{metric}", a) for a in ANTICIPATOR_NAMES]
         any_drawn |= _grouped_bars(ax, summary, names, title=title)
     fig.tight_layout()
     return fig if any_drawn else None

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES
+
 BOOT_SEED = 20121004
 MEAN_METRICS = (
     "reduction_with_action",
@@ -53,7 +55,7 @@ MEAN_METRICS = (
     "pipeline_wall_s",
 )
 POOLED_METRICS = ("recall_at_1s", "pr_auc_2s")
-ANTICIPATORS = ("credit", "td", "looming")
+ANTICIPATORS = ANTICIPATOR_NAMES
 MIN_WORLDS = 5
 RULE = (
     "action helps in a condition when the 95% bootstrap CI (worlds resampled) of the mean "

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES
 from flowahead.errors import FlowaheadError, InvalidParameterError
 
 if TYPE_CHECKING:
@@ -198,7 +199,7 @@ class RerunLog:
         *,
         save: str | Path | None = None,
         viewer: str = "none",
-        names: Sequence[str] = ("credit", "td", "looming"),
+        names: Sequence[str] = ANTICIPATOR_NAMES,
         width: int = 320,
         height: int = 240,
         with_map: bool = False,
