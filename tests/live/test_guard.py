@@ -23,15 +23,28 @@ def test_before_any_threshold_is_learnt_a_guarded_run_drives_as_an_unguarded_one
     assert (on.bumps, on.distance_m) == (off.bumps, off.distance_m)
 
 
-def test_an_alarm_while_driving_forward_is_a_stop_then_a_turn_away():
-    guard = Guard(rate_hz=15.0, stop_s=0.4, turn_s=0.6)
+def test_an_alarm_while_driving_forward_is_a_stop_a_reverse_then_a_turn_away():
+    guard = Guard(rate_hz=15.0, stop_s=0.4, back_s=0.2, turn_s=0.6)
     flow = np.zeros((4, 5, 2))
     flow[:, 3:, 0] = 4.0  # the right half streams by: the obstacle is on the right
-    sent = [guard.command((0.3, 0.0), alarm=(n == 0), flow=flow) for n in range(20)]
+    drive = [guard.command((0.3, 0.0), alarm=False, flow=flow) for _ in range(10)]
+    sent = [guard.command((0.3, 0.0), alarm=(n == 0), flow=flow) for n in range(23)]
+    assert drive == [(0.3, 0.0)] * 10
     assert sent[:6] == [(0.0, 0.0)] * 6  # 0.4 s at 15 Hz
-    assert sent[6:15] == [(0.0, 0.6)] * 9  # turning left, away from it, 0.6 s
-    assert sent[15:] == [(0.3, 0.0)] * 5 and guard.interventions == 1
+    assert sent[6:9] == [(-0.3, 0.0)] * 3  # back along the path just driven, 0.2 s
+    assert sent[9:18] == [(0.0, 0.6)] * 9  # turning left, away from it, 0.6 s
+    assert sent[18:] == [(0.3, 0.0)] * 5 and guard.interventions == 1
     assert away_side(flow) == 1 and away_side(flow[:, ::-1]) == -1
+
+
+def test_the_reverse_is_never_longer_than_the_forward_drive_before_it():
+    guard = Guard(rate_hz=15.0, stop_s=0.0, back_s=1.0, turn_s=0.0)
+    flow = np.zeros((4, 5, 2))
+    guard.command((0.0, 0.6), alarm=False, flow=flow)  # turning: nothing driven forward
+    guard.command((0.3, 0.0), alarm=False, flow=flow)
+    guard.command((0.3, 0.0), alarm=False, flow=flow)  # two frames forward
+    sent = [guard.command((0.3, 0.0), alarm=(n == 0), flow=flow) for n in range(4)]
+    assert sent == [(-0.3, 0.0), (-0.3, 0.0), (0.3, 0.0), (0.3, 0.0)]
 
 
 @pytest.mark.slow

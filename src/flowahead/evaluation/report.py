@@ -297,8 +297,9 @@ FIGURES: tuple[FigureSpec, ...] = (
         "assigned to mixture components active before bumps), the TD(λ) value and, beyond "
         "the paper, the looming signal (a logistic model of looming features of the flow "
         "now and of the flow forecast T frames ahead) and the time-to-contact signal (the "
-        "largest expansion rate of those flows alone, monotone), with bumps as red lines. Middle: observed vertical "
-        "floor flow and the flow predicted T frames earlier. Bottom: the action driven.",
+        "largest expansion rate of those flows alone, monotone), with bumps as red lines. "
+        "Middle: observed vertical floor flow and the flow predicted T frames earlier. "
+        "Bottom: the action driven.",
         _fig_collision,
         lambda r, f: NO_EVENTS if not r.main.n_bumps else "no anticipator signal was saved",
     ),

@@ -62,8 +62,8 @@ class LiveSettings:
         The simulated robot's command-to-motion delay.
     driver_seed : int or None
         The joystick driver's seed (default: from the world seed).
-    stop_s, turn_s : float
-        The guard's stop and turn durations.
+    stop_s, back_s, turn_s : float
+        The guard's stop, reverse and turn durations.
     """
 
     world_seed: int = 0
@@ -78,6 +78,7 @@ class LiveSettings:
     actuation_delay_s: float = 0.4
     driver_seed: int | None = None
     stop_s: float = 0.6
+    back_s: float = 0.6
     turn_s: float = 1.2
 
     def __post_init__(self) -> None:
@@ -164,7 +165,9 @@ def run_live(
         main=settings.main,
         log=log,
     )
-    guard = Guard(config.rate_hz, stop_s=settings.stop_s, turn_s=settings.turn_s)
+    guard = Guard(
+        config.rate_hz, stop_s=settings.stop_s, back_s=settings.back_s, turn_s=settings.turn_s
+    )
     n_frames = frames_of(settings.minutes, config.rate_hz)
     bumps = np.zeros(n_frames, dtype=bool)
     false_stops = 0
