@@ -13,11 +13,12 @@ from flowahead.cli import main
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES  # noqa: E402
 from flowahead.live import LiveSettings, run_live  # noqa: E402
 from flowahead.live.viz import RerunLog  # noqa: E402
 
 PER_FRAME = ["camera/image", "camera/flow", "camera/forecast", "model/components", "map/robot"]
-NAMES = ("credit", "td", "looming")
+NAMES = ANTICIPATOR_NAMES
 
 
 def read_rrd(path):

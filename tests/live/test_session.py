@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flowahead.anticipation import FlowForecaster
-from flowahead.anticipation.anticipator import StreamSpec, make_anticipator
+from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES, StreamSpec, make_anticipator
 from flowahead.camera import Intrinsics
 from flowahead.errors import DataError, InvalidParameterError
 from flowahead.evaluation.collision_metrics import bump_onsets, choose_threshold
@@ -21,7 +21,7 @@ from flowahead.evaluation.protocols import run_stream
 from flowahead.io import Recording
 from flowahead.live import Session
 
-NAMES = ("credit", "td", "looming")
+NAMES = ANTICIPATOR_NAMES
 
 
 @pytest.fixture(scope="module")
