@@ -49,8 +49,8 @@ def test_the_reverse_is_never_longer_than_the_forward_drive_before_it():
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    reason="not yet met: the online guard prevents few bumps within minutes "
-    "(benchmarks/bench_guard.py, worlds 100-102 x 3 min: 2.22 against 2.33 bumps/min)",
+    reason="not measured on this seed since the guard's last change (ttc main, reverse): "
+    "benchmarks/bench_guard.py on worlds 100-102 x 10 min gives 1.20 against 2.43 bumps/min",
     strict=False,
 )
 def test_a_guarded_run_bumps_less_than_the_same_seed_unguarded():
