@@ -253,6 +253,8 @@ class LoomingAnticipator(Anticipator):
     """
 
     name = "looming"
+    #: What :meth:`for_recording` describes each tick with.
+    features_class: type[LoomingFeatures] = LoomingFeatures
 
     def __init__(
         self,
@@ -315,7 +317,7 @@ class LoomingAnticipator(Anticipator):
         ``use_forecast``: the features include the forecast flow's expansion (then every
         update() and signal() needs ``forecast``); other options go to the constructor.
         """
-        feats = LoomingFeatures(grid, width, height, cx, cy, rate_hz, use_forecast=use_forecast)
+        feats = cls.features_class(grid, width, height, cx, cy, rate_hz, use_forecast=use_forecast)
         return cls(
             feats,
             horizon_frames=max(1, int(round(horizon_s * rate_hz))),

@@ -24,34 +24,21 @@ from typing import Any
 
 import numpy as np
 
-from flowahead.anticipation.anticipator import StreamSpec
-from flowahead.anticipation.looming import LoomingAnticipator, cell_offsets, expansion_rates
+from flowahead.anticipation.looming import LoomingAnticipator, LoomingFeatures, expansion_rates
 from flowahead.errors import DataError, InvalidParameterError
-from flowahead.grid import Grid
 
 #: Initial calibration: P = sigmoid(SLOPE * (expansion - CENTRE)) (expansion in 1/s, before
 #: standardisation is known: a tau of 2.5 s or less reads as even odds).
 INITIAL_CENTRE = 0.4
 
 
-class ExpansionFeatures:
+class ExpansionFeatures(LoomingFeatures):
     """The largest row expansion rate of the flow now (and of the forecast), smoothed.
 
-    Parameters
-    ----------
-    grid : (rows, cols)
-        Flow grid shape.
-    width, height : int
-        Image size in pixels.
-    cx, cy : float
-        Principal point in pixels.
-    rate_hz : float
-        Frame rate.
-    smooth_frames : int
-        Ticks averaged (default 3).
-    use_forecast : bool
-        Take the larger of the expansion now and that of the forecast flow given to
-        :meth:`step`.
+    Parameters are :class:`~flowahead.anticipation.looming.LoomingFeatures`' (grid, image
+    size, principal point, rate, ``smooth_frames`` ticks averaged, default 3); with
+    ``use_forecast`` the feature is the larger of the expansion now and that of the
+    forecast flow given to :meth:`step`.
 
     Examples
     --------
@@ -62,29 +49,10 @@ class ExpansionFeatures:
     0.3
     """
 
-    n_features = 1
-
-    def __init__(
-        self,
-        grid: tuple[int, int],
-        width: int,
-        height: int,
-        cx: float,
-        cy: float,
-        rate_hz: float,
-        smooth_frames: int = 3,
-        use_forecast: bool = False,
-    ) -> None:
-        if rate_hz <= 0:
-            raise InvalidParameterError(f"rate_hz must be positive, got {rate_hz}")
-        if smooth_frames < 1:
-            raise InvalidParameterError(f"smooth_frames must be at least 1, got {smooth_frames}")
-        self.grid = Grid.of(grid)
-        self.rate_hz = float(rate_hz)
-        self.smooth_frames = int(smooth_frames)
-        self.use_forecast = bool(use_forecast)
-        self._x, self._y = cell_offsets(self.grid, width, height, cx, cy)
-        self.reset()
+    @property
+    def n_features(self) -> int:
+        """One feature."""
+        return 1
 
     def reset(self) -> None:
         """Forget the smoothing history."""
@@ -117,7 +85,8 @@ class TimeToContactAnticipator(LoomingAnticipator):
 
     Examples
     --------
-    >>> spec = StreamSpec.of(15.0, Grid(4, 5), 320, 240)
+    >>> from flowahead.anticipation.anticipator import StreamSpec
+    >>> spec = StreamSpec.of(15.0, (4, 5), 320, 240)
     >>> ttc = TimeToContactAnticipator.for_stream(spec, use_forecast=False)
     >>> xs = np.array([-128.0, -64.0, 0.0, 64.0, 128.0])
     >>> far, near = np.zeros((4, 5, 2)), np.zeros((4, 5, 2))
@@ -130,6 +99,7 @@ class TimeToContactAnticipator(LoomingAnticipator):
     """
 
     name = "ttc"
+    features_class = ExpansionFeatures
 
     def __init__(self, features: ExpansionFeatures, horizon_frames: int = 30, **options: Any):
         if options.get("use_components"):
@@ -158,34 +128,3 @@ class TimeToContactAnticipator(LoomingAnticipator):
 
     #: The smallest slope (per standard deviation of the rate): the signal never ignores it.
     min_slope = 0.5
-
-    @classmethod
-    def for_recording(  # type: ignore[override]
-        cls,
-        grid: tuple[int, int],
-        width: int,
-        height: int,
-        cx: float,
-        cy: float,
-        rate_hz: float,
-        *,
-        horizon_s: float = 2.0,
-        min_gap_s: float = 1.0,
-        use_forecast: bool = False,
-        **options: float,
-    ) -> TimeToContactAnticipator:
-        """An anticipator for a stream's camera and grid, time scales in seconds."""
-        feats = ExpansionFeatures(grid, width, height, cx, cy, rate_hz, use_forecast=use_forecast)
-        return cls(
-            feats,
-            horizon_frames=max(1, int(round(horizon_s * rate_hz))),
-            min_gap_frames=int(round(min_gap_s * rate_hz)),
-            **options,
-        )
-
-    @classmethod
-    def for_stream(
-        cls, spec: StreamSpec, *, use_forecast: bool = True, **options: Any
-    ) -> TimeToContactAnticipator:
-        """:meth:`for_recording` for a stream; by default it reads the forecast flow too."""
-        return super().for_stream(spec, use_forecast=use_forecast, **options)  # type: ignore[return-value]
