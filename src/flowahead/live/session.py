@@ -152,7 +152,7 @@ class Session:
     >>> frame = (rng.random((48, 64, 3)) * 255).astype(np.uint8)
     >>> tick = session.step(frame, (0.3, 0.0), (0.3, 0.0), False)
     >>> tick.forecast.mean.shape, sorted(tick.danger), tick.alarm
-    ((4, 5, 2), ['credit', 'looming', 'td'], False)
+    ((4, 5, 2), ['credit', 'looming', 'td', 'ttc'], False)
     """
 
     def __init__(
