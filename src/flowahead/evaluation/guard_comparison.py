@@ -121,6 +121,8 @@ def guard_figure(bench: Mapping[str, Any]):
             values = [table[name].get(w, {}).get(key, np.nan) for w in worlds]
             label = "guard" if guard else "no guard"
             ax.bar(x + offset, values, width=0.4, color=COLOURS[guard], label=label)
+        top = np.nanmax([table[n].get(w, {}).get(key, np.nan) for n in table for w in worlds])
+        ax.set_ylim(0, 1.1 * top if top > 0 else 1.0)  # counts and rates start at 0
         ax.set_xticks(x, [str(w) for w in worlds])
         ax.set_xlabel("world seed")
         ax.set_title(title)
