@@ -100,13 +100,13 @@ class TimeToContactAnticipator(LoomingAnticipator):
 
     name = "ttc"
     features_class = ExpansionFeatures
+    #: The smallest slope (per standard deviation of the rate): the signal never ignores it.
+    min_slope = 0.5
 
     def __init__(self, features: ExpansionFeatures, horizon_frames: int = 30, **options: Any):
         if options.get("use_components"):
             raise InvalidParameterError("the ttc anticipator reads no mixture components")
         super().__init__(features, horizon_frames, **options)  # type: ignore[arg-type]
-        self.coef_[:] = 0.0
-        self.intercept_ = 0.0
 
     def _standardise(self, x: np.ndarray) -> np.ndarray:
         # The raw rate, centred on INITIAL_CENTRE and scaled by its running spread: the
@@ -125,6 +125,3 @@ class TimeToContactAnticipator(LoomingAnticipator):
     def _learn(self, x: np.ndarray, slots: np.ndarray, p: np.ndarray, label: float) -> None:
         super()._learn(x, slots, p, label)
         self.coef_[0] = max(float(self.coef_[0]), 0.0)  # the slope stays positive
-
-    #: The smallest slope (per standard deviation of the rate): the signal never ignores it.
-    min_slope = 0.5

@@ -21,6 +21,8 @@ Definitions (frames at ``rate_hz``):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from sklearn.metrics import average_precision_score
 
@@ -259,3 +261,18 @@ def collision_summary(
         "brier": brier(s, b, rate_hz, 2.0, min_gap_s),
         "threshold": float(threshold),
     }
+
+
+def best_by_pr_auc(aucs: Mapping[str, float]) -> str | None:
+    """The name with the highest PR-AUC, the first listed on a tie; None where none is
+    defined (NaN: no bump seen). How a run, and a live session, choose the main
+    anticipator.
+
+    >>> best_by_pr_auc({"credit": 0.4, "td": float("nan"), "looming": 0.7, "ttc": 0.7})
+    'looming'
+    >>> best_by_pr_auc({"credit": float("nan")}) is None
+    True
+    """
+    names = list(aucs)
+    finite = [i for i, n in enumerate(names) if np.isfinite(aucs[n])]
+    return names[max(finite, key=lambda i: (aucs[names[i]], -i))] if finite else None

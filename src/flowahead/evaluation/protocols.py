@@ -32,7 +32,12 @@ from flowahead.anticipation.anticipator import Anticipator
 from flowahead.anticipation.baselines import NaiveForecaster
 from flowahead.anticipation.stream import StreamForecaster
 from flowahead.errors import DataError, RecordingError
-from flowahead.evaluation.collision_metrics import choose_threshold, collision_summary, pr_auc
+from flowahead.evaluation.collision_metrics import (
+    best_by_pr_auc,
+    choose_threshold,
+    collision_summary,
+    pr_auc,
+)
 from flowahead.evaluation.prediction_metrics import (
     aae,
     aepe,
@@ -521,11 +526,8 @@ def collision_scores(
         thr = choose_threshold(s, train_bump, rate_hz, max_false_alarms_per_min)
         per[name] = collision_summary(test_signals[name], test_bump, rate_hz, thr)
         per[name]["learn_pr_auc_2s"] = pr_auc(s, train_bump, rate_hz)
-    names = list(per)
-    aucs = [per[k]["learn_pr_auc_2s"] for k in names]
-    finite = [i for i, a in enumerate(aucs) if np.isfinite(a)]
-    main = names[max(finite, key=lambda i: (aucs[i], -i))] if finite else names[0]
-    return per, main
+    main = best_by_pr_auc({k: v["learn_pr_auc_2s"] for k, v in per.items()})
+    return per, main or next(iter(per))
 
 
 def model_size_sweep(

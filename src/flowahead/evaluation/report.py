@@ -713,9 +713,10 @@ def _guard_section(run_dir: Path, guard: Mapping[str, Any]) -> list[str]:
         f"{s['minutes']:g} minutes with the learner in the loop (<code>flowahead live</code>, "
         "everything learnt online from the first frame, horizon T = "
         f"{s['horizon']}): once as it is, once with the guard, which replaces a forward "
-        "command by a stop and a turn away whenever the main danger signal crosses its "
-        "online threshold. A false stop is a stop with more than 0.9 m of free corridor "
-        "ahead. benchmarks/bench_guard.py measures the same over several worlds.</p>",
+        "command by a stop, a short reverse along the path just driven and a turn away "
+        "whenever the main danger signal crosses its online threshold. A false stop is a "
+        "stop with more than 0.9 m of free corridor ahead. benchmarks/bench_guard.py "
+        "measures the same over several worlds.</p>",
     ]
     header = [
         "world",

@@ -11,7 +11,7 @@ benchmarks/bench_guard.py measures it over several worlds; the summary and the f
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +52,6 @@ def compare_guard(
     >>> result["summary"]["no_guard"]["minutes"]
     0.05
     """
-    from dataclasses import asdict
-
     worlds = [base.world_seed] if worlds is None else [int(w) for w in worlds]
     todo = [replace(base, world_seed=w, guard=g) for w in worlds for g in (False, True)]
     runs = parallel_map(one_run, todo, jobs=jobs, label=label)
@@ -86,8 +84,6 @@ def guard_for_run(run_dir: str | Path, result: Any, minutes: float, *, jobs: int
         rate_hz=world.rate_hz,
         actuation_delay_s=world.actuation_delay_s,
     )
-    from dataclasses import asdict
-
     params = {
         "live": asdict(base),
         "v": code_version("live", "sim", "vision", "anticipation", "mixture", "io", "evaluation"),

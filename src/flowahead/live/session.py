@@ -38,7 +38,12 @@ from flowahead.anticipation.forecaster import FlowForecaster
 from flowahead.anticipation.stream import StreamForecaster
 from flowahead.camera import Intrinsics
 from flowahead.errors import DataError, InvalidParameterError
-from flowahead.evaluation.collision_metrics import bump_onsets, choose_threshold, pr_auc
+from flowahead.evaluation.collision_metrics import (
+    best_by_pr_auc,
+    bump_onsets,
+    choose_threshold,
+    pr_auc,
+)
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.io.actions import action_from_command
 
@@ -380,10 +385,7 @@ class Session:
             for name, values in h.signals.items():
                 s = np.where(seen, np.asarray(values, dtype=np.float64), np.nan)
                 aucs[name] = pr_auc(s, every, self.rate_hz)
-            names = list(aucs)
-            finite = [i for i, n in enumerate(names) if np.isfinite(aucs[n])]
-            if finite:
-                self.main = names[max(finite, key=lambda i: (aucs[names[i]], -i))]
+            self.main = best_by_pr_auc(aucs) or self.main
 
 
 def timed_frames(rate_hz: float, realtime: bool) -> Iterable[int]:
