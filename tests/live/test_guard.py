@@ -48,11 +48,6 @@ def test_the_reverse_is_never_longer_than_the_forward_drive_before_it():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="not measured on this seed since the guard's last change (ttc main, reverse): "
-    "benchmarks/bench_guard.py on worlds 100-102 x 10 min gives 1.20 against 2.43 bumps/min",
-    strict=False,
-)
 def test_a_guarded_run_bumps_less_than_the_same_seed_unguarded():
     # world 7: a tuning seed (0-49), never one of the benchmark's (100+)
     off, on = (
