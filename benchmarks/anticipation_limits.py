@@ -17,12 +17,19 @@ over the cells' held-out bumps:
   the ground truth exists, scored the same way;
 - ``approach``: the held-out bumps by how long the robot had been driving forward
   (odometry above 0.1 m/s) before contact, and the share of each the main looming signal
-  warned at least 1 s ahead.
+  warned at least 1 s ahead;
+- ``contact_in_view``: for simulated recordings (camera poses and the world seed), whether
+  the place the robot touched was in the camera's image 1 s before contact: the point of
+  the touched piece's footprint nearest to the front bumper at contact, anywhere from the
+  floor to the piece's top, projected with the recording's camera; bumps by that, and the
+  share looming warned, with the touched pieces' kinds and how many met the bumper
+  within 5 cm of its ends (a corner).
 
 Prints one JSON object. Run ``python benchmarks/anticipation_limits.py SWEEP_DIR [...]
 [--budget 1.0] [--out FILE]``; it reads only, so it can run on a sweep that is still going
-(finished cells only). Which worlds a folder holds is in the output: keep tuning worlds
-(0-49) and judged ones (100 and up) in separate calls.
+(finished cells only; of cells of one world, delay and rate, the one finished last). Which
+worlds a folder holds is in the output: keep tuning worlds (0-49) and judged ones (100 and
+up) in separate calls.
 """
 
 from __future__ import annotations
@@ -47,25 +54,36 @@ from flowahead.evaluation.collision_metrics import (
     lead_times,
 )
 from flowahead.io.recording import Recording
+from flowahead.sim.robot import FRONT_BUMPER_X, CameraMount
+from flowahead.sim.world import Piece, generate_room
 
 CEILING_BUDGET = 0.5  # the issue's false-alarm target
 APPROACH_BINS_S = (0.0, 1.0, 1.5, 3.0, np.inf)
 FORWARD_MPS = 0.1
+FRONT_CONTACT_M = 0.08  # a touched piece this near the front bumper's face
 
 
 def finished_cells(folder: Path) -> list[Path]:
-    """Cells with a learn stage and both recordings."""
-    out = []
+    """Cells with a learn stage and both recordings; of cells of the same world, delay and
+    rate (run at other code versions or lengths) the one finished last, so that no world's
+    bumps are counted twice."""
+    newest: dict[str, tuple[float, Path]] = {}
     for cell in sorted(folder.glob("cells/*/")):
         cache = cell / "cache"
-        if (
+        if not (
             (cell / "cell.json").is_file()
             and glob.glob(str(cache / "learn-*/arrays.npz"))
             and glob.glob(str(cache / "data-learn-*/run.h5"))
             and glob.glob(str(cache / "data-test-*/run.h5"))
         ):
-            out.append(cell)
-    return out
+            continue
+        settings = json.dumps(
+            json.loads((cell / "cell.json").read_text())["settings"], sort_keys=True
+        )
+        when = (cell / "cell.json").stat().st_mtime
+        if settings not in newest or when > newest[settings][0]:
+            newest[settings] = (when, cell)
+    return sorted(cell for _, cell in newest.values())
 
 
 def _one(cell: Path, pattern: str) -> Path:
@@ -125,6 +143,51 @@ def forward_run_s(velocity: np.ndarray, onset: int, rate_hz: float) -> float:
     return run / rate_hz
 
 
+def nearest_point(piece: Piece, xy: np.ndarray) -> np.ndarray:
+    """The point of a piece's footprint (a rectangle, a circle for cylinders) nearest xy."""
+    centre = np.asarray(piece.center, dtype=float)
+    d = np.asarray(xy, dtype=float) - centre
+    if piece.kind == "cylinder":
+        r = np.hypot(*d)
+        return centre + d * min(1.0, piece.half[0] / r) if r > 0 else centre
+    c, s = np.cos(piece.yaw), np.sin(piece.yaw)
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    local = np.clip(local, -np.asarray(piece.half), np.asarray(piece.half))
+    return centre + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+
+
+def touched(pieces: list[Piece], pose: np.ndarray) -> tuple[Piece, np.ndarray, float, float]:
+    """The piece nearest the front bumper's face at a camera pose, its nearest point, that
+    point's distance from the face and where along the face (metres from its middle)."""
+    heading = pose[:2, 2] / np.hypot(*pose[:2, 2])  # the optical axis on the floor
+    left = np.array([-heading[1], heading[0]])
+    axle = pose[:2, 3] - CameraMount().forward * heading
+    face = [(axle + FRONT_BUMPER_X * heading + k * left, k) for k in np.linspace(-0.19, 0.19, 9)]
+    dist, i, f, k = min(
+        (
+            (float(np.hypot(*(nearest_point(p, f) - f))), i, f, k)
+            for i, p in enumerate(pieces)
+            for f, k in face
+        ),
+        key=lambda t: t[0],
+    )
+    return pieces[i], nearest_point(pieces[i], f), dist, abs(float(k))
+
+
+def in_view(rec: Recording, pose: np.ndarray, xy: np.ndarray, top: float) -> bool:
+    """Whether any point of the vertical segment at xy from the floor to ``top`` projects
+    inside the image of a camera at ``pose`` (camera-to-world, OpenCV frame)."""
+    cam = rec.camera
+    w, h = int(rec.attrs["width"]), int(rec.attrs["height"])
+    for z in np.linspace(0.0, top, 25):
+        pc = pose[:3, :3].T @ (np.array([xy[0], xy[1], z]) - pose[:3, 3])
+        if pc[2] > 1e-3:
+            u, v = cam.fx * pc[0] / pc[2] + cam.cx, cam.fy * pc[1] / pc[2] + cam.cy
+            if -0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5:
+                return True
+    return False
+
+
 class Pool:
     """Bump-weighted recall, mean false alarms/min and PR-AUC over cells."""
 
@@ -153,6 +216,7 @@ class Pool:
 def analyse(cells: list[Path], budget: float) -> dict:
     online, batch, source = Pool(), Pool(), Pool()
     approach: dict[str, list[int]] = {}
+    view: dict[str, dict] = {}
     worlds: set[int] = set()
     for cell in cells:
         settings = json.loads((cell / "cell.json").read_text())["settings"]
@@ -204,10 +268,27 @@ def analyse(cells: list[Path], budget: float) -> dict:
                 key = f"{lo:g}-{hi:g} s" if np.isfinite(hi) else f">= {lo:g} s"
                 row = approach.setdefault(key, [0, 0])
                 row[0] += 1
-                row[1] += int(np.nan_to_num(lead, nan=-1.0) >= 1.0 - 1e-9)
+                warned = int(np.nan_to_num(lead, nan=-1.0) >= 1.0 - 1e-9)
+                row[1] += warned
+                if test.camera_pose is not None and "world_seed" in test.attrs:
+                    pieces = generate_room(int(test.attrs["world_seed"])).pieces
+                    piece, point, gap, along = touched(pieces, test.camera_pose[onset])
+                    before = max(0, int(onset) - int(round(rate)))
+                    if gap > FRONT_CONTACT_M:
+                        key = "not at the front bumper"
+                    elif in_view(test, test.camera_pose[before], point, piece.height):
+                        key = "front, in view 1 s before"
+                    else:
+                        key = "front, out of view 1 s before"
+                    v = view.setdefault(key, {"bumps": 0, "warned": 0, "corner": 0, "kinds": {}})
+                    v["bumps"] += 1
+                    v["warned"] += warned
+                    v["corner"] += int(along > 0.14)
+                    v["kinds"][piece.kind] = v["kinds"].get(piece.kind, 0) + 1
     return {
         "worlds": sorted(worlds),
         "cells": len(cells),
+        "cell_keys": [c.name for c in cells],
         "budget_false_alarms_per_min": budget,
         "online": online.result(),
         "batch_on_looming_features": batch.result(),
@@ -215,6 +296,15 @@ def analyse(cells: list[Path], budget: float) -> dict:
         "approach_forward_run": {
             k: {"bumps": v[0], "looming_recall_at_1s": v[1] / v[0]}
             for k, v in sorted(approach.items())
+        },
+        "contact_in_view_1s_before": {
+            k: {
+                "bumps": v["bumps"],
+                "looming_recall_at_1s": v["warned"] / v["bumps"],
+                "at_a_bumper_corner": v["corner"],
+                "touched": v["kinds"],
+            }
+            for k, v in sorted(view.items())
         },
     }
 
