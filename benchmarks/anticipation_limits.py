@@ -77,8 +77,9 @@ def finished_cells(folder: Path) -> list[Path]:
             and glob.glob(str(cache / "data-test-*/run.h5"))
         ):
             continue
+        source = json.loads((cell / "cell.json").read_text())["settings"]["source"]
         settings = json.dumps(
-            json.loads((cell / "cell.json").read_text())["settings"], sort_keys=True
+            [source.get(k) for k in ("world_seed", "actuation_delay_s", "rate_hz", "path")]
         )
         when = (cell / "cell.json").stat().st_mtime
         if settings not in newest or when > newest[settings][0]:
