@@ -53,6 +53,7 @@ from flowahead.evaluation.collision_metrics import (
     contact_mask,
     lead_times,
 )
+from flowahead.evaluation.sweep_stats import bootstrap_ratio
 from flowahead.io.recording import Recording
 from flowahead.sim.robot import FRONT_BUMPER_X, CameraMount
 from flowahead.sim.world import Piece, generate_room
@@ -190,7 +191,8 @@ def in_view(rec: Recording, pose: np.ndarray, xy: np.ndarray, top: float) -> boo
 
 
 class Pool:
-    """Bump-weighted recall, mean false alarms/min and PR-AUC over cells."""
+    """Recall pooled over bumps (as the sweep pools it), mean false alarms/min and PR-AUC
+    over cells."""
 
     def __init__(self) -> None:
         self.rows: dict[str, list[dict[str, float]]] = {}
@@ -201,13 +203,13 @@ class Pool:
     def result(self) -> dict[str, dict[str, float]]:
         out = {}
         for key, rows in self.rows.items():
-            n = sum(r["n_bumps"] for r in rows)
+            recall = bootstrap_ratio(
+                [r["recall_at_1s"] for r in rows], [r["n_bumps"] for r in rows]
+            )
             out[key] = {
                 "cells": len(rows),
-                "bumps": int(n),
-                "recall_at_1s": sum(r["n_bumps"] * r["recall_at_1s"] for r in rows) / n
-                if n
-                else float("nan"),
+                "bumps": int(recall["events"]),
+                "recall_at_1s": float("nan") if recall["pooled"] is None else recall["pooled"],
                 "false_alarms_per_min": float(np.mean([r["false_alarms_per_min"] for r in rows])),
                 "pr_auc_2s": float(np.nanmean([r["pr_auc_2s"] for r in rows])),
             }
@@ -227,9 +229,10 @@ def analyse(cells: list[Path], budget: float) -> dict:
         rate = learn.rate_hz
         arrays = np.load(_one(cell, "learn-*/arrays.npz"))
         names = [k[len("signal_") :] for k in arrays.files if k.startswith("signal_")]
+        thresholds = {}
         for name in names:
             ls, ts = arrays["learn_signal_" + name], arrays["signal_" + name]
-            thr = choose_threshold(ls, learn.bump, rate, budget)
+            thr = thresholds[name] = choose_threshold(ls, learn.bump, rate, budget)
             online.add(name, collision_summary(ts, test.bump, rate, thr))
             best = choose_threshold(ts, test.bump, rate, CEILING_BUDGET)
             online.add(name + "_ceiling", collision_summary(ts, test.bump, rate, best))
@@ -259,9 +262,10 @@ def analyse(cells: list[Path], budget: float) -> dict:
                 sl, st = upper_expansion(learn, fl, il), upper_expansion(test, ft, it)
                 thr = choose_threshold(sl, lb, rate / step, budget)
                 source.add(key, collision_summary(st, tb, rate / step, thr))
+        simulated = test.camera_pose is not None and "world_seed" in test.attrs
+        pieces = generate_room(int(test.attrs["world_seed"])).pieces if simulated else []
         if "looming" in names:
-            thr = choose_threshold(arrays["learn_signal_looming"], learn.bump, rate, budget)
-            leads = lead_times(arrays["signal_looming"] >= thr, test.bump, rate)
+            leads = lead_times(arrays["signal_looming"] >= thresholds["looming"], test.bump, rate)
             for onset, lead in zip(bump_onsets(test.bump, rate, 1.0), leads, strict=True):
                 run = forward_run_s(test.velocity, int(onset), rate)
                 i = int(np.searchsorted(APPROACH_BINS_S, run, side="right")) - 1
@@ -271,8 +275,7 @@ def analyse(cells: list[Path], budget: float) -> dict:
                 row[0] += 1
                 warned = int(np.nan_to_num(lead, nan=-1.0) >= 1.0 - 1e-9)
                 row[1] += warned
-                if test.camera_pose is not None and "world_seed" in test.attrs:
-                    pieces = generate_room(int(test.attrs["world_seed"])).pieces
+                if simulated:
                     piece, point, gap, along = touched(pieces, test.camera_pose[onset])
                     before = max(0, int(onset) - int(round(rate)))
                     if gap > FRONT_CONTACT_M:
