@@ -1,7 +1,10 @@
-"""The guard in the simulated robot's loop: it acts only on learnt alarms, and it prevents
-bumps (slow: minutes of simulation, guarded against unguarded on the same seed)."""
+"""The guard in the simulated robot's loop: it acts on the alarms (before any threshold is
+learnt, on ttc's prior time to contact), and it prevents bumps (slow: minutes of
+simulation, guarded against unguarded on the same seed)."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,10 +13,18 @@ from flowahead.live import Guard, LiveSettings, run_live
 from flowahead.live.guard import away_side
 
 
-def test_before_any_threshold_is_learnt_a_guarded_run_drives_as_an_unguarded_one():
+def test_without_the_prior_a_guarded_run_drives_as_an_unguarded_one_until_thresholds_exist():
     runs = [
         run_live(
-            LiveSettings(world_seed=2, minutes=0.1, width=64, height=48, realtime=False, guard=g),
+            LiveSettings(
+                world_seed=2,
+                minutes=0.1,
+                width=64,
+                height=48,
+                realtime=False,
+                guard=g,
+                prior_time_to_contact_s=None,
+            ),
             progress=False,
         )
         for g in (False, True)
@@ -21,6 +32,16 @@ def test_before_any_threshold_is_learnt_a_guarded_run_drives_as_an_unguarded_one
     off, on = runs
     assert on.guard and not off.guard and on.stops == 0
     assert (on.bumps, on.distance_m) == (off.bumps, off.distance_m)
+
+
+def test_with_the_prior_time_to_contact_the_guard_stops_before_any_bump_is_learnt():
+    # Tuning world 8 drives at a wall in its first 5 s; no threshold can be learnt from
+    # bumps in 6 s (two are needed), so only ttc's prior can stop the robot there.
+    settings = LiveSettings(world_seed=8, minutes=0.1, realtime=False, guard=True)
+    on = run_live(settings, progress=False)
+    off = run_live(replace(settings, prior_time_to_contact_s=None), progress=False)
+    assert on.stops > 0 and off.stops == 0
+    assert on.false_stops < on.stops  # it stopped near the wall, not in the open
 
 
 def test_an_alarm_while_driving_forward_is_a_stop_a_reverse_then_a_turn_away():

@@ -22,6 +22,9 @@ from flowahead.io import Recording
 from flowahead.live import Session
 
 NAMES = ANTICIPATOR_NAMES
+#: The fed session's prior time to contact (s): the example recording's flow expands
+#: slowly (median rate 0.026 / s), so a long one that some of its ticks reach.
+PRIOR_S = 30.0
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +36,7 @@ def recording(tmp_path_factory):
 @pytest.fixture(scope="module")
 def fed(recording):
     """A Session (thresholds re-chosen every 20 s) fed the whole Recording, and its ticks."""
-    session = _session(recording, rethreshold_s=20.0)
+    session = _session(recording, rethreshold_s=20.0, prior_time_to_contact_s=PRIOR_S)
     return session, _feed(session, recording)
 
 
@@ -88,8 +91,45 @@ def test_thresholds_are_learnt_online_from_the_signals_so_far(recording, fed):
         signal = np.array([t.danger[name] for t in ticks[:last]])
         expected = choose_threshold(signal, rec.bump[:last], rec.rate_hz)
         assert session.thresholds[name] == pytest.approx(expected)
-    # before the first bumps nothing is known, so nothing alarms
-    assert ticks[0].thresholds == {name: np.inf for name in NAMES} and not ticks[0].alarm
+    # before the first bumps only ttc, whose ranking is the physics', has a threshold
+    assert {k: v for k, v in ticks[0].thresholds.items() if k != "ttc"} == {
+        name: np.inf for name in NAMES if name != "ttc"
+    }
+
+
+def test_before_thresholds_are_learnt_ttc_alarms_at_the_prior_time_to_contact(recording, fed):
+    # Independent truth: the expansion rate of the flow now and of the forecast, computed
+    # by a fresh ExpansionFeatures; the alarm must be exactly "contact within the prior".
+    from flowahead.anticipation.ttc import ExpansionFeatures
+
+    _, ticks = fed
+    rec = recording
+    cam = Intrinsics.from_attrs(rec.attrs)
+    feats = ExpansionFeatures(
+        rec.grid,
+        int(rec.attrs["width"]),
+        int(rec.attrs["height"]),
+        cam.cx,
+        cam.cy,
+        rec.rate_hz,
+        use_forecast=True,
+    )
+    first = next(t for t in ticks if np.isfinite(t.thresholds["credit"])).frame
+    assert 0 < first < len(ticks)
+    rates = np.array(
+        [feats.step(t.flow, rec.velocity[t.frame], t.forecast.mean)[0] for t in ticks[:first]]
+    )
+    early = ticks[:first]
+    assert {t.main for t in early} == {"ttc"}
+    alarms = np.array([t.alarm for t in early])
+    expected = rates >= 1.0 / PRIOR_S
+    np.testing.assert_array_equal(alarms, expected)
+    assert 0 < alarms.sum() < alarms.size  # the prior rule alarms, and not always
+    unprimed = _session(recording, prior_time_to_contact_s=None)
+    assert not any(
+        unprimed.step_flow(rec.flow[t], rec.command[t], rec.velocity[t], False).alarm
+        for t in range(first)
+    )
 
 
 def test_censor_hides_the_recent_stretch_from_the_threshold_choice(recording):

@@ -119,8 +119,26 @@ class TimeToContactAnticipator(LoomingAnticipator):
     def _predict(self, x: np.ndarray, slots: np.ndarray, p: np.ndarray) -> float:
         z = self._standardise(x)
         slope = max(float(self.coef_[0]), 0.0) + self.min_slope
-        logit = np.clip(slope * float(z[0]) + self.intercept_, -30.0, 30.0)
+        # Clipped only where exp would overflow: a tighter clip ties distinct rates (the
+        # time-to-contact threshold of signal_at must keep them apart).
+        logit = np.clip(slope * float(z[0]) + self.intercept_, -700.0, 700.0)
         return float(1.0 / (1.0 + np.exp(-logit)))
+
+    def signal_at(self, expansion_rate: float) -> float:
+        """The signal a tick whose feature is ``expansion_rate`` (1/s) gets now.
+
+        The slope is positive, so a tick's signal reaches ``signal_at(r)`` exactly when its
+        feature reaches ``r``: a threshold on the time to contact (``r = 1 / tau``) in the
+        signal's units, under the calibration learnt so far (nothing is learnt here).
+
+        >>> from flowahead.anticipation.anticipator import StreamSpec
+        >>> ttc = TimeToContactAnticipator.for_stream(StreamSpec.of(15.0, (4, 5), 320, 240))
+        >>> ttc.signal_at(INITIAL_CENTRE)   # even odds before anything is learnt
+        0.5
+        >>> ttc.signal_at(1.0) > ttc.signal_at(0.5)
+        True
+        """
+        return self._predict(np.array([float(expansion_rate)]), np.empty(0, int), np.empty(0))
 
     def _learn(self, x: np.ndarray, slots: np.ndarray, p: np.ndarray, label: float) -> None:
         super()._learn(x, slots, p, label)

@@ -30,10 +30,12 @@ from flowahead.evaluation.collision_metrics import DEFAULT_MAX_LEAD_S
 from flowahead.files import write_json
 from flowahead.io.actions import ACTION_COMMANDS, LINEAR_SPEED, action_from_command
 from flowahead.live.guard import Guard
-from flowahead.live.session import Session, timed_frames
+from flowahead.live.session import PRIOR_TIME_TO_CONTACT_S, Session, timed_frames
 from flowahead.progress import make_progress
 
 FALSE_STOP_M = LINEAR_SPEED * DEFAULT_MAX_LEAD_S  # 0.9 m
+#: Default alarm budget of a live run (false alarms per minute).
+FALSE_ALARMS_PER_MIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,14 @@ class LiveSettings:
         The joystick driver's seed (default: from the world seed).
     stop_s, back_s, turn_s : float
         The guard's stop, reverse and turn durations.
+    false_alarms_per_min : float
+        The session's alarm budget (``Session.max_false_alarms_per_min``): each
+        anticipator's threshold is the lowest with at most this many false alarms per
+        minute on the recent ticks. A guarded stop costs about 2.4 s, so the guard can
+        afford more of them than a person reading alarms (chosen on tuning worlds 3-8).
+    prior_time_to_contact_s : float or None
+        Until thresholds are learnt, the ttc anticipator alarms at this time to contact
+        (``Session.prior_time_to_contact_s``; None: no alarm before two bumps are seen).
     """
 
     world_seed: int = 0
@@ -80,6 +90,8 @@ class LiveSettings:
     stop_s: float = 0.6
     back_s: float = 0.6
     turn_s: float = 1.2
+    false_alarms_per_min: float = FALSE_ALARMS_PER_MIN
+    prior_time_to_contact_s: float | None = PRIOR_TIME_TO_CONTACT_S
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.minutes) and self.minutes > 0):
@@ -163,6 +175,8 @@ def run_live(
         horizon=settings.horizon,
         camera=env.camera,
         main=settings.main,
+        max_false_alarms_per_min=settings.false_alarms_per_min,
+        prior_time_to_contact_s=settings.prior_time_to_contact_s,
         log=log,
     )
     guard = Guard(

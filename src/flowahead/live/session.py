@@ -14,7 +14,10 @@ alarms per minute on the last ``threshold_window_s`` seconds, ``collision_metric
 choose_threshold``, chosen again every ``rethreshold_s`` seconds once that window holds
 ``min_bumps`` bumps) and, with
 ``main="auto"``, the main anticipator (the highest PR-AUC so far, as the pipeline chooses it
-on its learning run). Until then no threshold is known and no alarm is raised.
+on its learning run). Until then only the time-to-contact anticipator (``ttc``, whose
+ranking of ticks is the physics' from the first tick) has a threshold: it alarms when the
+expansion it reads says contact within ``prior_time_to_contact_s`` seconds, and with
+``main="auto"`` it is the main anticipator; the others raise no alarm.
 
 When something acts on an alarm (the guard stops the robot) the outcome of the ticks just
 before it is never observed: :meth:`Session.censor` drops those ticks from what the
@@ -55,6 +58,9 @@ if TYPE_CHECKING:
 CENSOR_S = 3.0
 #: Thresholds are not chosen again on a window more censored than this.
 MAX_HIDDEN_SHARE = 0.5
+#: Until thresholds are learnt, ttc alarms at this time to contact (seconds; chosen on
+#: tuning worlds 3-8, see benchmarks/bench_guard.py).
+PRIOR_TIME_TO_CONTACT_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -75,7 +81,7 @@ class Tick:
     danger : dict of str to float
         Each anticipator's signal in [0, 1].
     thresholds : dict of str to float
-        Each anticipator's alarm threshold (inf while not yet learnt).
+        Each anticipator's alarm threshold (inf while not yet learnt; ttc's prior then).
     main : str
         The main anticipator's name.
     n_components : int
@@ -137,7 +143,12 @@ class Session:
     max_false_alarms_per_min : float
         Budget of the online threshold choice.
     min_bumps : int
-        Bumps needed before thresholds (and alarms) exist.
+        Bumps needed before thresholds are learnt.
+    prior_time_to_contact_s : float or None
+        Until then, the ``ttc`` anticipator's threshold is its signal at this time to
+        contact (:meth:`~flowahead.anticipation.ttc.TimeToContactAnticipator.signal_at`
+        of its inverse, under the calibration learnt so far) and, with ``main="auto"``,
+        it is the main anticipator. None: no alarm before thresholds are learnt.
     rethreshold_s : float
         Seconds between threshold (and main) updates.
     threshold_window_s : float or None
@@ -177,6 +188,7 @@ class Session:
         forecaster: StreamForecaster | None = None,
         max_false_alarms_per_min: float = 1.0,
         min_bumps: int = 2,
+        prior_time_to_contact_s: float | None = PRIOR_TIME_TO_CONTACT_S,
         rethreshold_s: float = 20.0,
         threshold_window_s: float | None = 90.0,
         log: RerunLog | None = None,
@@ -197,6 +209,12 @@ class Session:
             raise InvalidParameterError(
                 "max_false_alarms_per_min and rethreshold_s must be positive, min_bumps >= 1"
             )
+        if prior_time_to_contact_s is not None and not (
+            math.isfinite(prior_time_to_contact_s) and prior_time_to_contact_s > 0
+        ):
+            raise InvalidParameterError(
+                f"prior_time_to_contact_s must be positive or None, got {prior_time_to_contact_s}"
+            )
         self.forecaster = forecaster or FlowForecaster(
             horizon,
             grid=self.spec.grid,
@@ -212,8 +230,15 @@ class Session:
         self.flow_method = flow_method
         self._extractor: Any = None
         self.auto_main = main == "auto"
-        self.main = names[0] if self.auto_main else main
+        # Before thresholds are learnt, ttc's physical threshold (where it runs) is the prior.
+        self._prior = (
+            None
+            if prior_time_to_contact_s is None or "ttc" not in names
+            else (self.anticipators["ttc"], 1.0 / float(prior_time_to_contact_s))
+        )
+        self.main = main if not self.auto_main else ("ttc" if self._prior else names[0])
         self.thresholds = {name: math.inf for name in names}
+        self.learnt = False  # whether thresholds have been chosen from bumps yet
         self.max_false_alarms_per_min = float(max_false_alarms_per_min)
         self.min_bumps = int(min_bumps)
         self.rethreshold_frames = max(1, int(round(rethreshold_s * rate_hz)))
@@ -299,6 +324,9 @@ class Session:
             action = action_from_command(float(command[0]), float(command[1]))
         bump = bool(bump)
         forecast = self.forecaster.step(flow, int(action), velocity, command)
+        if self._prior is not None and not self.learnt:
+            ttc, rate = self._prior
+            self.thresholds["ttc"] = ttc.signal_at(rate)  # the calibration this tick uses
         danger = {
             name: float(a.update(flow, int(action), velocity, bump, forecast))
             for name, a in self.anticipators.items()
@@ -378,6 +406,7 @@ class Session:
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
             )
+        self.learnt = True
         if self.auto_main:
             every = np.asarray(h.bump, dtype=bool)
             seen = ~np.asarray(h.hidden, dtype=bool)
