@@ -57,7 +57,9 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     assert guard["settings"]["actuation_delay_s"] == 0.4
     assert guard["summary"]["no_guard"]["stops"] == 0
     assert (out / "fig10_guard.png").is_file()
-    assert "Anticipation in the loop: the guard" in (out / "report.html").read_text()
+    html = (out / "report.html").read_text()
+    assert "Anticipation in the loop: the guard" in html
+    assert "at most 2 false alarms per minute" in html and "1.5 s to contact" in html
     # Same arguments: every stage comes from the cache and the numbers are the same.
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     stages = json.loads((out / "results.json").read_text())["result"]["stages"]

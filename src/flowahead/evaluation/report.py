@@ -708,6 +708,17 @@ def guard_rows(guard: Mapping[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def _guard_thresholds(settings: Mapping[str, Any]) -> str:
+    """How the guard's thresholds were set, from the live settings (older files lack it)."""
+    budget, prior = settings.get("false_alarms_per_min"), settings.get("prior_time_to_contact_s")
+    if budget is None:
+        return ""
+    text = f" (the lowest with at most {budget:g} false alarms per minute, once two bumps are seen"
+    if prior is not None:
+        text += f"; before that the time-to-contact signal alarms at {prior:g} s to contact"
+    return text + ")"
+
+
 def _guard_section(run_dir: Path, guard: Mapping[str, Any]) -> list[str]:
     s = guard["settings"]
     parts = [
@@ -717,7 +728,8 @@ def _guard_section(run_dir: Path, guard: Mapping[str, Any]) -> list[str]:
         "everything learnt online from the first frame, horizon T = "
         f"{s['horizon']}): once as it is, once with the guard, which replaces a forward "
         "command by a stop, a short reverse along the path just driven and a turn away "
-        "whenever the main danger signal crosses its online threshold. A false stop is a "
+        "whenever the main danger signal crosses its online threshold"
+        f"{_guard_thresholds(s)}. A false stop is a "
         "stop with more than 0.9 m of free corridor ahead. benchmarks/bench_guard.py "
         "measures the same over several worlds.</p>",
     ]
