@@ -70,7 +70,8 @@ class LiveSettings:
         The session's alarm budget (``Session.max_false_alarms_per_min``): each
         anticipator's threshold is the lowest with at most this many false alarms per
         minute on the recent ticks. A guarded stop costs about 2.4 s, so the guard can
-        afford more of them than a person reading alarms (chosen on tuning worlds 3-8).
+        afford more of them than a person reading alarms (checked on tuning worlds 5
+        and 8).
     prior_time_to_contact_s : float or None
         Until thresholds are learnt, the ttc anticipator alarms at this time to contact
         (``Session.prior_time_to_contact_s``; None: no alarm before two bumps are seen).

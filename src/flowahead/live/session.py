@@ -58,8 +58,9 @@ if TYPE_CHECKING:
 CENSOR_S = 3.0
 #: Thresholds are not chosen again on a window more censored than this.
 MAX_HIDDEN_SHARE = 0.5
-#: Until thresholds are learnt, ttc alarms at this time to contact (seconds; chosen on
-#: tuning worlds 3-8, see benchmarks/bench_guard.py).
+#: Until thresholds are learnt, ttc alarms at this time to contact (seconds): 0.45 m ahead
+#: at the simulated robot's 0.3 m/s, more than its 0.4 s delay and a stop need (checked on
+#: tuning worlds 5 and 8 with the guard: README, "Guard benchmark").
 PRIOR_TIME_TO_CONTACT_S = 1.5
 
 
@@ -238,7 +239,7 @@ class Session:
         )
         self.main = main if not self.auto_main else ("ttc" if self._prior else names[0])
         self.thresholds = {name: math.inf for name in names}
-        self.learnt = False  # whether thresholds have been chosen from bumps yet
+        self.thresholds_learnt = False  # whether thresholds have been chosen from bumps yet
         self.max_false_alarms_per_min = float(max_false_alarms_per_min)
         self.min_bumps = int(min_bumps)
         self.rethreshold_frames = max(1, int(round(rethreshold_s * rate_hz)))
@@ -324,7 +325,7 @@ class Session:
             action = action_from_command(float(command[0]), float(command[1]))
         bump = bool(bump)
         forecast = self.forecaster.step(flow, int(action), velocity, command)
-        if self._prior is not None and not self.learnt:
+        if self._prior is not None and not self.thresholds_learnt:
             ttc, rate = self._prior
             self.thresholds["ttc"] = ttc.signal_at(rate)  # the calibration this tick uses
         danger = {
@@ -406,7 +407,7 @@ class Session:
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
             )
-        self.learnt = True
+        self.thresholds_learnt = True
         if self.auto_main:
             every = np.asarray(h.bump, dtype=bool)
             seen = ~np.asarray(h.hidden, dtype=bool)
