@@ -231,13 +231,14 @@ class Session:
         self.flow_method = flow_method
         self._extractor: Any = None
         self.auto_main = main == "auto"
-        # Before thresholds are learnt, ttc's physical threshold (where it runs) is the prior.
-        self._prior = (
+        # Before thresholds are learnt, ttc (where it runs) alarms at this expansion rate.
+        self._prior_rate = (
             None
             if prior_time_to_contact_s is None or "ttc" not in names
-            else (self.anticipators["ttc"], 1.0 / float(prior_time_to_contact_s))
+            else 1.0 / float(prior_time_to_contact_s)
         )
-        self.main = main if not self.auto_main else ("ttc" if self._prior else names[0])
+        has_prior = self._prior_rate is not None
+        self.main = main if not self.auto_main else ("ttc" if has_prior else names[0])
         self.thresholds = {name: math.inf for name in names}
         self.thresholds_learnt = False  # whether thresholds have been chosen from bumps yet
         self.max_false_alarms_per_min = float(max_false_alarms_per_min)
@@ -325,9 +326,9 @@ class Session:
             action = action_from_command(float(command[0]), float(command[1]))
         bump = bool(bump)
         forecast = self.forecaster.step(flow, int(action), velocity, command)
-        if self._prior is not None and not self.thresholds_learnt:
-            ttc, rate = self._prior
-            self.thresholds["ttc"] = ttc.signal_at(rate)  # the calibration this tick uses
+        if self._prior_rate is not None and not self.thresholds_learnt:
+            # in the calibration this tick's signal uses
+            self.thresholds["ttc"] = self.anticipators["ttc"].signal_at(self._prior_rate)
         danger = {
             name: float(a.update(flow, int(action), velocity, bump, forecast))
             for name, a in self.anticipators.items()
