@@ -15,7 +15,12 @@ from flowahead.anticipation import FlowForecaster
 from flowahead.anticipation.anticipator import ANTICIPATOR_NAMES, StreamSpec, make_anticipator
 from flowahead.camera import Intrinsics
 from flowahead.errors import DataError, InvalidParameterError
-from flowahead.evaluation.collision_metrics import bump_onsets, choose_threshold
+from flowahead.evaluation.collision_metrics import (
+    best_by_pr_auc,
+    bump_onsets,
+    choose_threshold,
+    pr_auc,
+)
 from flowahead.evaluation.example_data import example_recording
 from flowahead.evaluation.protocols import run_stream
 from flowahead.io import Recording
@@ -141,6 +146,34 @@ def test_censor_hides_the_recent_stretch_from_the_threshold_choice(recording):
     hidden = np.asarray(session._history.hidden)
     n = int(round(3.0 * rec.rate_hz))
     assert hidden[-n:].all() and not hidden[:-n].any()
+
+
+def test_the_main_anticipator_is_chosen_on_the_ticks_before_the_first_intervention(recording):
+    # After a guarded stop the main anticipator's alarms have removed the bumps that
+    # would prove it right, so the comparison that chose it is over: the main stays the
+    # one the ticks before the first intervention choose (PR-AUC over those ticks).
+    rec = recording
+    stream = [t % rec.n_frames for t in range(2 * rec.n_frames)]
+    first_stop = rec.n_frames  # one guarded stop, here
+    censored = _session(rec, rethreshold_s=10.0, prior_time_to_contact_s=None)
+    free = _session(rec, rethreshold_s=10.0, prior_time_to_contact_s=None)
+    ticks = []
+    for n, t in enumerate(stream):
+        if n == first_stop:
+            censored.censor()
+        args = (rec.flow[t], rec.command[t], rec.velocity[t], bool(rec.bump[t]))
+        censored.step_flow(*args, action=int(rec.action[t]))
+        ticks.append(free.step_flow(*args, action=int(rec.action[t])))
+    end = first_stop - int(round(3.0 * rec.rate_hz))  # the stop hides its last 3 s
+    before = np.asarray(rec.bump[stream][:end], dtype=bool)
+    aucs = {
+        name: pr_auc(np.array([tick.danger[name] for tick in ticks[:end]]), before, rec.rate_hz)
+        for name in NAMES
+    }
+    assert censored.main == best_by_pr_auc(aucs)
+    # the session without the stop, which sees every outcome, goes on choosing (here
+    # another), as the censored one would on the ticks the stop left visible
+    assert free.main != censored.main
 
 
 def test_bad_input_is_refused_in_one_error():
