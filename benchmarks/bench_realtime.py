@@ -1,7 +1,8 @@
 """Real-time cost of live anticipation: FlowForecaster.step plus the collision signal.
 
-Prints JSON: per-step milliseconds (mean, median, p99) of step() + CollisionAnticipator
-.update() + TDCollisionValue.update() at the default 4 x 5 grid and at 8 x 6, on one core,
+Prints JSON: per-step milliseconds (mean, median, p99) of step() + every collision
+anticipator's update() (credit, td, looming, ttc, as flowahead.live.Session calls them) at
+the default 4 x 5 grid and at 8 x 6, on one core,
 and the flatness over a long stream (mean ms and component count per block of minutes:
 bounded by pruning and the component cap, so the cost must not grow).
 
@@ -27,9 +28,13 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flowahead.anticipation.collision import CollisionAnticipator  # noqa: E402
+from flowahead.anticipation.anticipator import (  # noqa: E402
+    ANTICIPATOR_NAMES,
+    StreamSpec,
+    make_anticipator,
+)
 from flowahead.anticipation.forecaster import FlowForecaster  # noqa: E402
-from flowahead.anticipation.td import TDCollisionValue  # noqa: E402
+from flowahead.grid import Grid  # noqa: E402
 from flowahead.io.actions import ACTION_COMMANDS  # noqa: E402
 
 RATE = 15.0
@@ -58,15 +63,16 @@ def time_stream(minutes: float, grid: tuple[int, int], block_minutes: float) -> 
     """Run the live loop along a synthetic stream; per-step timings and flatness."""
     flow, action, vel, bump = synthetic_stream(minutes, grid)
     fc = FlowForecaster(7, grid=grid)
-    credit, td = CollisionAnticipator(), TDCollisionValue()
+    spec = StreamSpec.of(RATE, Grid(*grid), 320, 240)
+    signals = [make_anticipator(name, spec) for name in ANTICIPATOR_NAMES]
     n = flow.shape[0]
     ms = np.empty(n)
     components = np.empty(n, dtype=np.int64)
     for i in range(n):
         start = time.perf_counter()
         f = fc.step(flow[i], int(action[i]), vel[i])
-        credit.update(f.activations, f.component_ids, bool(bump[i]))
-        td.update(f.activations, f.component_ids, bool(bump[i]))
+        for a in signals:
+            a.update(flow[i], int(action[i]), vel[i], bool(bump[i]), f)
         ms[i] = 1000.0 * (time.perf_counter() - start)
         components[i] = fc.n_components
     live = ms[fc.warmup + fc.horizon :]  # after the warm-up (which is free)

@@ -78,6 +78,10 @@ def test_resume_from_saved_model_is_exact(synth, tmp_path, cut):
     )
     np.testing.assert_array_equal(resumed.model_.means_, whole.model_.means_)
     assert resumed.config() == whole.config()
+    assert whole.calibration_.n_scored_ > 0
+    if cut > 100:  # the predictive density's calibration goes on from where it was saved
+        for key, value in whole.calibration_.state_arrays().items():
+            np.testing.assert_array_equal(resumed.calibration_.state_arrays()[key], value)
 
 
 def test_predictive_mixture_agrees_with_log_likelihood(synth):
@@ -146,7 +150,8 @@ def test_the_global_component_bounds_the_loss_on_surprises():
     y[rng.random(n) < 0.02] += rng.normal(0, 3, 2)
     scores = {}
     for w in (0.0, 0.05):
-        fc = FlowForecaster(1, grid=(1, 1), global_weight=w, warmup=200)
+        # the global component alone (the width calibration would narrow the gap)
+        fc = FlowForecaster(1, grid=(1, 1), global_weight=w, warmup=200, calibrate_density=False)
         fc.partial_fit(x[:4000], y[:4000])
         ll = fc.log_likelihood(x[4000:], y[4000:])
         err = np.abs(fc.predict(x[4000:]).reshape(-1, 2) - x[4000:, :2] - y[4000:]).sum(axis=1)
@@ -155,6 +160,40 @@ def test_the_global_component_bounds_the_loss_on_surprises():
     assert scores[0.05][0] > scores[0.0][0] + 0.01, scores
     assert abs(scores[0.05][1] - 0.9) <= abs(scores[0.0][1] - 0.9), scores
     assert scores[0.05][2] <= 1.02 * scores[0.0][2], scores
+
+
+@pytest.mark.parametrize("noise_dof", [4.0, np.inf])
+def test_the_calibrated_density_fits_the_tails_by_log_score_and_leaves_the_mean(noise_dof):
+    """Regression (unseen worlds whose 90% intervals covered 73-85%): an outcome whose noise
+    is a Student t with 4 degrees of freedom, or Gaussian. The calibration, chosen on
+    outcomes before they are learnt, finds heavy tails only where they are, raises the
+    held-out mean log-likelihood, keeps the coverage of the 90% intervals within 85-95%,
+    and leaves the mean forecast number for number."""
+    from flowahead.evaluation.prediction_metrics import interval_coverage
+
+    rng = np.random.default_rng(3)
+    n, nf = 6000, 8
+    flow = rng.normal(size=(n, nf))
+    onehot = np.eye(5)[rng.integers(0, 5, n)]
+    x = np.concatenate([flow, onehot, rng.normal(size=(n, 2))], axis=1)
+    mix = rng.normal(size=(nf, nf)) / np.sqrt(nf)
+    noise = rng.normal(size=(n, nf)) if np.isinf(noise_dof) else rng.standard_t(4, (n, nf))
+    y = np.tanh(flow @ mix) + onehot @ rng.normal(size=(5, nf)) + 0.3 * noise
+    out = {}
+    for calibrate in (False, True):
+        fc = FlowForecaster(1, grid=(2, 2), warmup=200, calibrate_density=calibrate)
+        fc.partial_fit(x[:5000], y[:5000])
+        ll = np.nanmean(fc.log_likelihood(x[5000:], y[5000:]))
+        cover = interval_coverage(fc.predictive_cdf(x[5000:], y[5000:]))
+        out[calibrate] = (ll, cover, fc.predict(x[5000:]), fc)
+    (ll_raw, _, mean_raw, _), (ll_cal, cover, mean_cal, fc) = out[False], out[True]
+    dof = fc.calibration_.dof_
+    if np.isinf(noise_dof):  # measured: 30, 0.06 nats lost (the early, worse forecasts)
+        assert dof >= 30 and ll_cal >= ll_raw - 0.1, (dof, ll_raw, ll_cal)
+    else:  # measured: 10, 0.28 nats gained
+        assert dof <= 10 and ll_cal > ll_raw + 0.2, (dof, ll_raw, ll_cal)
+    assert 0.85 <= cover <= 0.95, cover
+    np.testing.assert_array_equal(mean_cal, mean_raw)
 
 
 def test_model_size_knobs_pruning_cap_and_the_mass_share(synth):

@@ -67,7 +67,8 @@ def test_the_mixture_is_stored_as_arrays_not_as_a_nested_file(tmp_path):
     state = fc.model_.state_arrays()
     glob = {f"global_{k}": v for k, v in fc.global_.state_arrays().items()}  # the global part
     comb = {f"combination_{k}": v for k, v in fc.combination_.state_arrays().items()}
-    assert {f"model/{k}" for k in state | glob | comb} == {
+    cal = {f"calibration_{k}": v for k, v in fc.calibration_.state_arrays().items()}
+    assert {f"model/{k}" for k in state | glob | comb | cal} == {
         k for k in data if k.startswith("model/")
     }
     for key, value in state.items():

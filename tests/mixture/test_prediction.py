@@ -57,6 +57,52 @@ def test_predictive_and_log_predictive_equal_gmr_conditional(model):
         assert log_p == pytest.approx(np.log(cond.to_probability_density(y[None])[0]), rel=1e-8)
 
 
+def test_student_t_and_widened_densities_equal_scipy_on_the_gmr_conditional(model):
+    # Reference: the gmr package's conditional (weights, means, covariances), each
+    # component a scipy multivariate t with that covariance times spread**2, i.e. the
+    # scale matrix spread**2 C (dof - 2) / dof, and its one-dimensional marginals.
+    from scipy.stats import multivariate_t, t
+
+    X = _queries(8)
+    Y = np.random.default_rng(13).normal(size=(8, len(OUT))) * 3
+    pairs = [(1.0, np.inf), (1.5, np.inf), (0.7, 5.0), (1.2, 3.0)]
+    spreads, dofs = (np.array(v) for v in zip(*pairs, strict=True))
+    logs = model.log_predictive(X, Y, IN, OUT, spread=spreads, dof=dofs)
+    assert logs.shape == (len(pairs), len(X))
+    for i, (s, nu) in enumerate(pairs):
+        cdf = model.marginal_cdf(X, Y, IN, OUT, spread=s, dof=nu)
+        for n, (x, y) in enumerate(zip(X, Y, strict=True)):
+            cond = _gmr_of(model).condition(np.array(IN), x)
+            cov = cond.covariances * s**2
+            if np.isinf(nu):
+                dens = [
+                    multivariate_normal(m, c).pdf(y) for m, c in zip(cond.means, cov, strict=True)
+                ]
+                marg = [
+                    multivariate_normal(m[d], c[d, d]).cdf(y[d])
+                    for m, c in zip(cond.means, cov, strict=True)
+                    for d in range(len(OUT))
+                ]
+            else:
+                scale = cov * (nu - 2) / nu
+                dens = [
+                    multivariate_t(m, c, df=nu).pdf(y)
+                    for m, c in zip(cond.means, scale, strict=True)
+                ]
+                marg = [
+                    t(nu, m[d], np.sqrt(c[d, d])).cdf(y[d])
+                    for m, c in zip(cond.means, scale, strict=True)
+                    for d in range(len(OUT))
+                ]
+            want = np.log(np.dot(cond.priors, dens))
+            assert logs[i, n] == pytest.approx(want, rel=1e-7)
+            marg = np.dot(cond.priors, np.reshape(marg, (-1, len(OUT))))
+            np.testing.assert_allclose(cdf[n], marg, rtol=1e-7, atol=1e-10)
+    # one pair at a time gives the same numbers
+    one = model.log_predictive(X, Y, IN, OUT, spread=0.7, dof=5.0)
+    np.testing.assert_allclose(one, logs[2], rtol=1e-12)
+
+
 def test_map_mode_returns_the_most_probable_components_conditional_mean(model):
     X = _queries(20)
     got = model.predict(X, IN, OUT, mode="map")

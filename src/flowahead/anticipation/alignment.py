@@ -54,12 +54,12 @@ from functools import partial
 from typing import Any
 
 import numpy as np
-from scipy.special import gammaln
 
 from flowahead.anticipation.features import encode_action
 from flowahead.errors import DataError, InvalidParameterError
 from flowahead.io.recording import Recording
 from flowahead.mixture import IncrementalGMM
+from flowahead.mixture.numerics import log_student
 from flowahead.parallel import parallel_map
 
 DEFAULT_MAX_DELAY_S = 1.0
@@ -257,14 +257,10 @@ def student_log_pdf(resid: np.ndarray, cov: np.ndarray, dof: float) -> np.ndarra
     >>> bool(np.isclose(student_log_pdf(r, cov, 3.0)[0], want))
     True
     """
-    d = resid.shape[1]
-    scale = cov * (dof - 2.0) / dof
-    chol = np.linalg.cholesky(scale)
+    chol = np.linalg.cholesky(cov)
     z = np.linalg.solve(chol, resid.T)
-    q = np.sum(z * z, axis=0)
     logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-    const = gammaln((dof + d) / 2) - gammaln(dof / 2) - 0.5 * d * np.log(dof * np.pi)
-    return const - 0.5 * logdet - 0.5 * (dof + d) * np.log1p(q / dof)
+    return log_student(np.sum(z * z, axis=0), logdet, resid.shape[1], dof)
 
 
 def robust_log_likelihoods(

@@ -8,21 +8,27 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import logsumexp
 
+from flowahead.mixture.numerics import log_student
+
 
 @dataclass(frozen=True)
 class PredictiveMixture:
-    """Gaussian mixture over the flattened future flow OF_{t+T} (pixels per frame).
+    """Mixture over the flattened future flow OF_{t+T} (pixels per frame): Gaussian
+    components, or Student t ones with ``dof`` degrees of freedom (and these covariances).
 
     Attributes
     ----------
     weights : (m,)
     means : (m, 2 * rows * cols)
     covariances : (m, 2 * rows * cols, 2 * rows * cols)
+    dof : float
+        Degrees of freedom of every component (inf: Gaussian).
     """
 
     weights: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
+    dof: float = float("inf")
 
     def log_pdf(self, flow: np.ndarray) -> float:
         """log p(OF_{t+T} = flow) (flow of any shape with 2 * rows * cols numbers)."""
@@ -34,7 +40,7 @@ class PredictiveMixture:
             chol = np.linalg.cholesky(cov)
             sol = np.linalg.solve(chol, y - mu)
             logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-            terms.append(np.log(w) - 0.5 * (sol @ sol + logdet + y.size * np.log(2 * np.pi)))
+            terms.append(np.log(w) + log_student(sol @ sol, logdet, y.size, self.dof))
         return float(logsumexp(terms)) if terms else float("-inf")
 
 

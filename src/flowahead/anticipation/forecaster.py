@@ -51,6 +51,18 @@ Judged on the 49 unseen cells (README, "Claims on worlds nobody tuned for"): the
 rose in 47 and stayed equal in 2 (share 0), by 0.008 / 0.014 / 0.012 on average at 0.1 /
 0.4 / 0.7 s, and the mixture matched or beat ridge and the batch mixture in 41 cells
 instead of 37.
+
+The tails and the width of the predictive density (``calibrate_density``). Every
+component, the global one included, is a Student t with the component's covariance,
+with degrees of freedom and a factor on its standard deviations chosen online by the log
+score of pairs before they are learnt (anticipation.predictive_calibration, on every 30th
+pair). The mixture's Gaussian components were too light-tailed: on tuning world 10 at
+0.4 s the held-out mean log-likelihood ratio against naive rose from 15.8 to 21.1
+nats/frame with action (13.4 to 19.1 without; chosen: 3 and 5 degrees of freedom) and on
+world 11 at 0.7 s from 20.1 to 27.5 (18.2 to 25.6), the coverage of the 90% intervals
+staying within 0.02 (0.91 / 0.86 with action). A single width factor on Gaussian components
+could not do it: widening to cover 90% cost density where the forecast was right (world 10
+without action: coverage 0.85 -> 0.90 for a ratio 13.4 -> 9.2). The mean is unchanged.
 """
 
 from __future__ import annotations
@@ -58,20 +70,24 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtr
-from scipy.stats import multivariate_normal
 
 from flowahead.anticipation.forecast_combination import ForecastCombination
+from flowahead.anticipation.predictive_calibration import (
+    PAIR_DOFS,
+    PAIR_SPREADS,
+    PredictiveCalibration,
+)
 from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
 from flowahead.errors import InvalidParameterError
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
-from flowahead.mixture.numerics import mass_share
+from flowahead.mixture.numerics import log_student, mass_share, student_cdf
 from flowahead.mixture.running_gaussian import RunningGaussian
 
 DEFAULT_GLOBAL_WEIGHT = 0.05
 _GLOBAL_KEYS = ("global_n", "global_mean", "global_scatter")
 _COMBINATION_PREFIX = "combination_"  # ForecastCombination.state_arrays, saved beside the mixture
+_CALIBRATION_PREFIX = "calibration_"  # PredictiveCalibration.state_arrays
 # The combination's errors are scored on every 30th pair learnt: a prediction first
 # refreshes the conditioning of every component changed since the last one (step() has
 # just done so for its forecast, partial_fit has not: scoring each pair made partial_fit
@@ -114,6 +130,15 @@ class MixturePrediction:
     mass_threshold: float | None
     global_weight: float = 0.0
     global_: RunningGaussian | None = None
+    calibration_: PredictiveCalibration | None = None
+
+    def _predictive_dof(self) -> float:
+        return self._calibration()[1]
+
+    def _calibration(self) -> tuple[float, float]:
+        """(spread, dof) of the predictive density: (1, inf) without a calibration."""
+        cal = self.calibration_
+        return (1.0, np.inf) if cal is None else (cal.spread_, cal.dof_)
 
     def mass_share(self, mass: float = 0.9) -> float:
         """Share of the components that hold ``mass`` of the prior mass (NaN before the
@@ -138,7 +163,10 @@ class MixturePrediction:
     def _model_predictive(
         self, x: np.ndarray, idx: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        w, mu, cov = self.model_.predictive(x, idx, self.spec.output_idx, self.mass_threshold)
+        spread, _ = self._calibration()
+        w, mu, cov = self.model_.predictive(
+            x, idx, self.spec.output_idx, self.mass_threshold, spread=spread
+        )
         part = self._global_part(x[None], idx)
         if part is None:
             return w, mu, cov
@@ -147,30 +175,48 @@ class MixturePrediction:
         return (
             np.append((1.0 - share) * w, share),
             np.vstack([mu, mean]),
-            np.concatenate([cov, gcov[None]]),
+            np.concatenate([cov, spread**2 * gcov[None]]),
         )
 
-    def _model_log_predictive(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    def _model_log_predictive(
+        self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray, spread: Any = None, dof: Any = None
+    ) -> np.ndarray:
+        """log p(ys | xs) per row, (n,); with aligned 1-D arrays ``spread`` and ``dof``
+        (default: the calibrated pair), one row per pair, (len(spread), n)."""
+        if spread is None:
+            spread, dof = self._calibration()
         ll = self.model_.log_predictive(
-            xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
+            xs, ys, idx, self.spec.output_idx, self.mass_threshold, spread=spread, dof=dof
         )
         part = self._global_part(xs, idx)
         if part is None:
             return ll
         mean, cov = part
-        ll_global = multivariate_normal(np.zeros(cov.shape[0]), cov).logpdf(ys - mean)
+        chol = np.linalg.cholesky(cov)
+        z = np.linalg.solve(chol, (ys - mean).T)
+        q, logdet, dy = np.sum(z * z, axis=0), 2.0 * np.sum(np.log(np.diag(chol))), cov.shape[0]
         w = self.global_weight
-        return np.logaddexp(np.log1p(-w) + ll, np.log(w) + ll_global)
+        s, nu = np.atleast_1d(spread)[:, None], np.atleast_1d(dof)[:, None]
+        ll_global = log_student(q / s**2, logdet + 2.0 * dy * np.log(s), dy, nu)
+        return np.logaddexp(np.log1p(-w) + ll, np.log(w) + ll_global.reshape(np.shape(ll)))
 
     def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """The predictive CDF of each output at ys, (n, dy)."""
+        spread, dof = self._calibration()
         cdf = self.model_.marginal_cdf(
-            xs, ys, idx, self.spec.output_idx, mass_threshold=self.mass_threshold
+            xs,
+            ys,
+            idx,
+            self.spec.output_idx,
+            mass_threshold=self.mass_threshold,
+            spread=spread,
+            dof=dof,
         )
         part = self._global_part(xs, idx)
         if part is None:
             return cdf
         mean, cov = part
-        gcdf = ndtr((ys - mean) / np.sqrt(np.diag(cov)))
+        gcdf = student_cdf((ys - mean) / (spread * np.sqrt(np.diag(cov))), dof)
         return (1.0 - self.global_weight) * cdf + self.global_weight * gcdf
 
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -229,6 +275,11 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         Predict the mean as the mixture regression combined with the global component's
         linear regression, with the share learnt online (module docstring); needs a
         global component (``global_weight`` > 0), else the mixture's mean alone.
+    calibrate_density : bool
+        Make the predictive density's components Student t and scale their width, with
+        the degrees of freedom and the factor chosen online by the log score of outcomes
+        not yet learnt (module docstring; anticipation.predictive_calibration). The mean
+        is unchanged.
 
     Attributes
     ----------
@@ -236,6 +287,9 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         The mixture (None during the warm-up).
     combination_ : ForecastCombination or None
         The learnt share of the linear regression in the mean (``combination_.weight_``).
+    calibration_ : PredictiveCalibration or None
+        The predictive density's learnt tails and width (``calibration_.dof_``,
+        ``calibration_.spread_``).
 
     Examples
     --------
@@ -280,6 +334,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         global_weight: float = DEFAULT_GLOBAL_WEIGHT,
         novelty: str = "chi2",
         combine_linear: bool = True,
+        calibrate_density: bool = True,
     ) -> None:
         super().__init__(
             horizon,
@@ -308,9 +363,11 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         self.global_weight = float(global_weight)
         self.novelty = novelty
         self.combine_linear = bool(combine_linear)
+        self.calibrate_density = bool(calibrate_density)
         self.model_: IncrementalGMM | None = None
         self.global_: RunningGaussian | None = None
         self.combination_: ForecastCombination | None = None
+        self.calibration_: PredictiveCalibration | None = None
         # Fail now, not after the warm-up, on options the mixture refuses.
         self._new_model(np.ones(self.spec.dim) if initial_std is None else initial_std)
 
@@ -335,6 +392,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             "action_encoding": "onehot",
             "global_weight": 0.0,
             "combine_linear": False,
+            "calibrate_density": False,
         }
         return cls(horizon, **{**options, **changes})
 
@@ -356,6 +414,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             "global_weight": self.global_weight,
             "novelty": self.novelty,
             "combine_linear": self.combine_linear,
+            "calibrate_density": self.calibrate_density,
         }
 
     @property
@@ -389,11 +448,20 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             if self.combine_linear and self.global_ is not None
             else None
         )
+        self.calibration_ = (
+            PredictiveCalibration(COMBINATION_HALF_LIFE) if self.calibrate_density else None
+        )
 
     def _model_learn(self, x: np.ndarray, y: np.ndarray) -> None:
         z = np.concatenate([x, y])
         if self.combination_ is not None and self.combination_.due():
             self._score_combination(x, y)
+        if (
+            self.calibration_ is not None
+            and self.model_.n_components
+            and self.model_.n_samples_seen_ % COMBINATION_EVERY == 0
+        ):
+            self._score_calibration(x, y)
         self.model_.learn_one(z)
         if self.global_ is not None:
             self.global_.learn_one(z)
@@ -408,6 +476,13 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         mixture = MixturePrediction._model_predict(self, x[None], idx)[0]
         s = self.scaler.y_scale_
         self.combination_.learn_one(y * s, mixture * s, part[0][0] * s)
+
+    def _score_calibration(self, x: np.ndarray, y: np.ndarray) -> None:
+        """The pair's log predictive density under every (dof, spread), before the model
+        learns it."""
+        idx = np.arange(self.spec.input_dim)
+        ll = self._model_log_predictive(x[None], y[None], idx, PAIR_SPREADS, PAIR_DOFS)
+        self.calibration_.learn_one(ll[:, 0])
 
     def _model_predict(self, xs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         mean = super()._model_predict(xs, idx)
@@ -425,6 +500,9 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         if self.combination_ is not None:
             c = self.combination_.state_arrays()
             state |= {f"{_COMBINATION_PREFIX}{k}": v for k, v in c.items()}
+        if self.calibration_ is not None:
+            c = self.calibration_.state_arrays()
+            state |= {f"{_CALIBRATION_PREFIX}{k}": v for k, v in c.items()}
         return state
 
     def _model_load_state(self, state: dict[str, np.ndarray]) -> None:
@@ -433,14 +511,27 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             for k, v in state.items()
             if k.startswith(_COMBINATION_PREFIX)
         }
+        calibration = {
+            k.removeprefix(_CALIBRATION_PREFIX): v
+            for k, v in state.items()
+            if k.startswith(_CALIBRATION_PREFIX)
+        }
         own = {
             k: v
             for k, v in state.items()
-            if k not in _GLOBAL_KEYS and not k.startswith(_COMBINATION_PREFIX)
+            if k not in _GLOBAL_KEYS
+            and not k.startswith(_COMBINATION_PREFIX)
+            and not k.startswith(_CALIBRATION_PREFIX)
         }
         self.model_ = IncrementalGMM.from_state_arrays(own)
         self.global_ = None
         self.combination_ = None
+        self.calibration_ = None
+        if calibration:
+            try:
+                self.calibration_ = PredictiveCalibration.from_state_arrays(calibration)
+            except KeyError as exc:  # named as saved, for the file's error message
+                raise KeyError(f"{_CALIBRATION_PREFIX}{exc.args[0]}") from None
         if all(k in state for k in _GLOBAL_KEYS):
             self.global_ = RunningGaussian.from_state_arrays(
                 {k.removeprefix("global_"): state[k] for k in _GLOBAL_KEYS}

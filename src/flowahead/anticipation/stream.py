@@ -314,7 +314,13 @@ class StreamForecaster:
         means = self.scaler.inverse_y(mu)
         if self.spec.target == "delta":
             means = means + np.nan_to_num(x[: self.spec.n_flow])
-        return PredictiveMixture(np.asarray(w), means, np.asarray(cov) * np.outer(s, s))
+        return PredictiveMixture(
+            np.asarray(w), means, np.asarray(cov) * np.outer(s, s), dof=self._predictive_dof()
+        )
+
+    def _predictive_dof(self) -> float:
+        """Degrees of freedom of the predictive components (inf: Gaussian)."""
+        return float("inf")
 
     def predict_one(
         self, flow: np.ndarray, action: int, velocity: Any, command: Any = None

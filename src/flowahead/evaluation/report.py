@@ -566,13 +566,21 @@ def settings_rows(result: RunResult) -> list[list[Any]]:
 
 
 def _configuration(m: Any) -> tuple[Any, ...]:
-    return (m.covariance, m.mode, m.mass_threshold, m.global_weight, m.combine_linear)
+    return (
+        m.covariance,
+        m.mode,
+        m.mass_threshold,
+        m.global_weight,
+        m.combine_linear,
+        m.calibrate_density,
+    )
 
 
 def preset_of(model: Any) -> str | None:
     """The preset ("default" or "paper") whose covariance, prediction, mass threshold,
-    global component and mean (combined with the linear regression or not) ``model`` (a
-    ModelSettings) has; None for another configuration.
+    global component, mean (combined with the linear regression or not) and predictive
+    width (calibrated or not) ``model`` (a ModelSettings) has; None for another
+    configuration.
 
     >>> from flowahead.evaluation.settings import ModelSettings
     >>> preset_of(ModelSettings.preset("paper")), preset_of(ModelSettings(mode="map"))
@@ -607,7 +615,8 @@ def model_label(result: RunResult) -> str:
     if m.combine_linear and m.global_weight > 0:
         mode += " combined with the linear regression"
     mass = "" if m.mass_threshold is None else f", {m.mass_threshold:.0%} mass"
-    return f"IGMM, {cov}, {mode}{mass}, novelty {m.novelty_level:g}"
+    width = ", Student t density" if m.calibrate_density else ""
+    return f"IGMM, {cov}, {mode}{mass}{width}, novelty {m.novelty_level:g}"
 
 
 def baseline_rows(result: RunResult) -> list[list[Any]]:

@@ -103,7 +103,9 @@ class ModelSettings:
     small the size scale; the size sweep's largest models turn it off. ``combine_linear``:
     the mean combines the mixture regression with the global component's linear
     regression, the share learnt online (anticipation.forecaster; needs the global
-    component).
+    component). ``calibrate_density``: the predictive density's components are Student t
+    with their degrees of freedom and a width factor chosen online by the log score of
+    outcomes not yet learnt (anticipation.predictive_calibration).
 
     :meth:`preset` gives the named configurations: "default" (flowahead's: full covariance,
     regression mean) and "paper" (Ribes et al.: block covariance, MAP of the most probable
@@ -125,6 +127,7 @@ class ModelSettings:
     max_components: int | None = 500
     prune: bool = True
     combine_linear: bool = True
+    calibrate_density: bool = True
 
     @classmethod
     def preset(cls, name: str) -> ModelSettings:
@@ -139,6 +142,7 @@ class ModelSettings:
                 mass_threshold=0.9,
                 global_weight=0.0,
                 combine_linear=False,
+                calibrate_density=False,
             )
         return cls()
 
@@ -215,6 +219,7 @@ class ModelSettings:
             "novelty": self.novelty,
             "max_components": self.max_components,
             "combine_linear": self.combine_linear,
+            "calibrate_density": self.calibrate_density,
             # pruning: FlowForecaster's own v_min and sp_min, or none
             **({} if self.prune else {"v_min": None, "sp_min": None}),
         }

@@ -22,9 +22,11 @@ from flowahead.errors import DataError
 from flowahead.mixture.kernels import coordinate_bounds
 from flowahead.mixture.numerics import (
     log_gaussian,
+    log_student,
     normalise_log,
     regularised_precision,
     select_by_mass,
+    student_cdf,
     symmetrise,
 )
 from flowahead.mixture.screening import keep_mask, worth_screening
@@ -341,7 +343,7 @@ class ConditionerCache:
             probs[part, chosen] = normalise_log(log_h)[0]
         return probs
 
-    def predictive(self, x, input_idx, output_idx, mass_threshold):
+    def predictive(self, x, input_idx, output_idx, mass_threshold, spread: float = 1.0):
         if np.ndim(x) != 1:
             raise DataError("predictive takes one input vector x of shape (len(input_idx),)")
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
@@ -349,41 +351,51 @@ class ConditionerCache:
         )
         _, err, log_h = next(self._responsibilities(rows, in_idx, chosen, marginal, out_idx.size))
         means = self._conditional_means(err, chosen, cond, out_idx)
-        return normalise_log(log_h[0])[0], means[:, 0], cond["cov_out"][chosen].copy()
+        return normalise_log(log_h[0])[0], means[:, 0], cond["cov_out"][chosen] * spread**2
 
-    def log_predictive(self, X, Y, input_idx, output_idx, mass_threshold) -> np.ndarray:
+    def log_predictive(
+        self, X, Y, input_idx, output_idx, mass_threshold, spread: Any = 1.0, dof: Any = np.inf
+    ) -> np.ndarray:
+        """log p(y | x) per row, (n,); ``spread`` and ``dof`` equal-length 1-D arrays give
+        one row of them per (spread, dof) pair, (len(spread), n)."""
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
         targets = self._targets(Y, rows, out_idx)
+        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)
+        if spreads.shape != dofs.shape:
+            raise DataError("spread and dof must have the same length")
         prec_out, logdet_out = cond["prec_out"][chosen], cond["logdet_out"][chosen]
-        out = np.empty(rows.shape[0])
-        for part, err, log_h in self._responsibilities(
-            rows, in_idx, chosen, marginal, out_idx.size
-        ):
+        dy = out_idx.size
+        out = np.empty((spreads.size, rows.shape[0]))
+        for part, err, log_h in self._responsibilities(rows, in_idx, chosen, marginal, dy):
             resid = targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx)
             q = np.einsum("knd,knd->nk", resid, np.matmul(resid, prec_out))
-            joint = log_h + log_gaussian(q, logdet_out, out_idx.size)
-            out[part] = normalise_log(joint)[1] - normalise_log(log_h)[1]
-        return out
+            s, nu = spreads[:, None, None], dofs[:, None, None]  # every S_j times s**2
+            dens = log_student(q[None] / s**2, logdet_out + 2.0 * dy * np.log(s), dy, nu)
+            out[:, part] = normalise_log(log_h[None] + dens)[1] - normalise_log(log_h)[1]
+        return out[0] if np.ndim(spread) == 0 and np.ndim(dof) == 0 else out
 
-    def marginal_cdf(self, X, Y, input_idx, output_idx, mass_threshold) -> np.ndarray:
+    def marginal_cdf(
+        self, X, Y, input_idx, output_idx, mass_threshold, spread: float = 1.0, dof: float = np.inf
+    ) -> np.ndarray:
         """P(y_d <= Y_d | x) of each output dimension d under the conditional mixture, (n, dy).
 
         The marginal of one output of a Gaussian mixture is the mixture of its components'
-        one-dimensional marginals: sum_j p(j | x) Phi((y_d - m_jd(x)) / sqrt(S_j,dd)).
+        one-dimensional marginals: sum_j p(j | x) Phi((y_d - m_jd(x)) / sqrt(S_j,dd)) (of a
+        Student t mixture, each marginal a Student t with the same degrees of freedom).
         """
-        from scipy.special import ndtr
-
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
         targets = self._targets(Y, rows, out_idx)
-        sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
+        sd = spread * np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
         out = np.empty((rows.shape[0], out_idx.size))
         for part, err, log_h in self._responsibilities(
             rows, in_idx, chosen, marginal, out_idx.size
         ):
             z = targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx)
-            out[part] = np.einsum("nk,knd->nd", normalise_log(log_h)[0], ndtr(z / sd[:, None]))
+            out[part] = np.einsum(
+                "nk,knd->nd", normalise_log(log_h)[0], student_cdf(z / sd[:, None], dof)
+            )
         return out

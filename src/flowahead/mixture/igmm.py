@@ -491,14 +491,26 @@ class IncrementalGMM:
         )
 
     def predictive(
-        self, x: Any, input_idx: Any, output_idx: Any, mass_threshold: float | None = None
+        self,
+        x: Any,
+        input_idx: Any,
+        output_idx: Any,
+        mass_threshold: float | None = None,
+        *,
+        spread: float = 1.0,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The mixture p(y|x) for one input x: (weights (m,), means (m, dy), covs (m, dy, dy)).
 
-        m is K, or the number of components kept by ``mass_threshold``.
+        m is K, or the number of components kept by ``mass_threshold``. ``spread``
+        multiplies every component's conditional standard deviations (its covariance by
+        ``spread**2``), here and in :meth:`log_predictive` and :meth:`marginal_cdf`; there
+        ``dof`` makes each component a Student t with those degrees of freedom and that
+        covariance (infinite: the Gaussian). Both calibrate the predictive density and
+        leave the means and the component probabilities as they are.
         """
         self._require_components()
-        return self._conditioners.predictive(x, input_idx, output_idx, mass_threshold)
+        spread = check_positive("spread", spread)
+        return self._conditioners.predictive(x, input_idx, output_idx, mass_threshold, spread)
 
     def log_predictive(
         self,
@@ -507,10 +519,27 @@ class IncrementalGMM:
         input_idx: Any,
         output_idx: Any,
         mass_threshold: float | None = None,
+        *,
+        spread: Any = 1.0,
+        dof: Any = np.inf,
     ) -> np.ndarray:
-        """log p(y|x) of the conditional mixture for each row pair of ``X``, ``Y``; shape (n,)."""
+        """log p(y|x) of the conditional mixture for each row pair of ``X``, ``Y``; shape (n,).
+
+        ``spread``, ``dof``: as in :meth:`predictive`; equal-length 1-D arrays of them give
+        one row per (spread, dof) pair, shape (len(spread), n).
+
+        >>> from scipy.stats import multivariate_t
+        >>> m = IncrementalGMM(2, initial_std=1.0).partial_fit(np.zeros((1, 2)))
+        >>> ll = m.log_predictive([[0.0]], [[0.5]], [0], [1], spread=[1.0, 2.0], dof=[5.0, 5.0])
+        >>> want = multivariate_t([0.0], [[4.0 * 3 / 5]], df=5).logpdf(0.5)
+        >>> ll.shape, bool(np.isclose(ll[1, 0], want))
+        ((2, 1), True)
+        """
         self._require_components()
-        return self._conditioners.log_predictive(X, Y, input_idx, output_idx, mass_threshold)
+        spread, dof = _check_calibration(spread, dof)
+        return self._conditioners.log_predictive(
+            X, Y, input_idx, output_idx, mass_threshold, spread, dof
+        )
 
     def marginal_cdf(
         self,
@@ -519,12 +548,16 @@ class IncrementalGMM:
         input_idx: Any,
         output_idx: Any,
         mass_threshold: float | None = None,
+        *,
+        spread: float = 1.0,
+        dof: float = np.inf,
     ) -> np.ndarray:
         """P(y_d <= Y_d | x) for each row pair and output dimension d, shape (n, len(output_idx)).
 
         The probability integral transform of the conditional mixture's one-dimensional
         marginals: uniform on held-out data when the density is calibrated, so the share of
         values within [0.05, 0.95] is the coverage of the 90% central predictive intervals.
+        ``spread``, ``dof``: as in :meth:`predictive`.
 
         >>> rng = np.random.default_rng(0)
         >>> x = rng.normal(size=4000)
@@ -535,7 +568,12 @@ class IncrementalGMM:
         True
         """
         self._require_components()
-        return self._conditioners.marginal_cdf(X, Y, input_idx, output_idx, mass_threshold)
+        spread, dof = _check_calibration(spread, dof)
+        if np.ndim(spread) or np.ndim(dof):
+            raise InvalidParameterError("marginal_cdf takes one spread and one dof")
+        return self._conditioners.marginal_cdf(
+            X, Y, input_idx, output_idx, mass_threshold, spread, dof
+        )
 
     # ------------------------------------------------------------------ persistence
 
@@ -633,3 +671,18 @@ class IncrementalGMM:
             f"IncrementalGMM(dim={self.dim}, covariance={self.covariance!r}, "
             f"n_components={self.n_components}, n_samples_seen={self.n_samples_seen_})"
         )
+
+
+def _check_calibration(spread: Any, dof: Any) -> tuple[Any, Any]:
+    """Positive finite spreads and degrees of freedom above 2 (or infinite): two numbers,
+    or two 1-D arrays of one length."""
+    s, d = np.asarray(spread, dtype=np.float64), np.asarray(dof, dtype=np.float64)
+    if s.ndim != d.ndim or s.ndim > 1 or s.shape != d.shape or s.size == 0:
+        raise InvalidParameterError(
+            "spread and dof must be two numbers or two 1-D arrays of the same length"
+        )
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise InvalidParameterError(f"spread must be positive, got {spread!r}")
+    if np.isnan(d).any() or not (d > 2).all():
+        raise InvalidParameterError(f"dof must be above 2 (or inf), got {dof!r}")
+    return (float(s), float(d)) if s.ndim == 0 else (s, d)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg.lapack import get_lapack_funcs
+from scipy.special import gammaln, ndtr, stdtr
 from scipy.stats import chi2
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -17,6 +18,42 @@ def chi2_threshold(dim: int, beta: float) -> float:
 def log_gaussian(d2: np.ndarray, logdet: np.ndarray, dim: int) -> np.ndarray:
     """log N from squared Mahalanobis distances and log-determinants (broadcasting)."""
     return -0.5 * (dim * LOG_2PI + logdet + d2)
+
+
+def log_student(d2: np.ndarray, logdet: np.ndarray, dim: int, dof: float) -> np.ndarray:
+    """log density of a multivariate Student t with ``dof`` degrees of freedom whose
+    *covariance* is C, from d2 = r' C^-1 r and logdet = log|C|; ``dof`` infinite: the
+    Gaussian (:func:`log_gaussian`). Its scale matrix is C (dof - 2) / dof. All three
+    broadcast (``dof`` may be an array, inf entries included).
+
+    >>> from scipy.stats import multivariate_t
+    >>> r, cov = np.array([0.5, -1.0]), np.array([[2.0, 0.3], [0.3, 1.0]])
+    >>> d2, logdet = r @ np.linalg.solve(cov, r), np.linalg.slogdet(cov)[1]
+    >>> want = multivariate_t(np.zeros(2), cov / 3, df=3).logpdf(r)
+    >>> bool(np.isclose(log_student(d2, logdet, 2, 3.0), want))
+    True
+    """
+    dof = np.asarray(dof, dtype=np.float64)
+    gauss = np.isinf(dof)
+    if gauss.all():
+        return log_gaussian(d2, logdet, dim)
+    nu = np.where(gauss, 3.0, dof)  # any finite value where the Gaussian is taken
+    c = (nu - 2.0) / nu
+    const = gammaln((nu + dim) / 2) - gammaln(nu / 2) - 0.5 * dim * np.log(nu * np.pi)
+    t = const - 0.5 * (logdet + dim * np.log(c)) - 0.5 * (nu + dim) * np.log1p(d2 / (c * nu))
+    return np.where(gauss, log_gaussian(d2, logdet, dim), t) if gauss.any() else t
+
+
+def student_cdf(z: np.ndarray, dof: float) -> np.ndarray:
+    """P(Z <= z) of a standardised Student t (unit variance) with ``dof`` degrees of freedom;
+    the normal CDF for ``dof`` infinite.
+
+    >>> float(student_cdf(np.array(0.0), 5.0)), round(float(student_cdf(np.array(1.0), np.inf)), 4)
+    (0.5, 0.8413)
+    """
+    if np.isinf(dof):
+        return ndtr(z)
+    return stdtr(dof, z * np.sqrt(dof / (dof - 2.0)))
 
 
 def normalise_log(logp: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
