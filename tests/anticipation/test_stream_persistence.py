@@ -76,6 +76,24 @@ def test_the_mixture_is_stored_as_arrays_not_as_a_nested_file(tmp_path):
         assert data[f"model/{key}"].dtype == value.dtype
 
 
+def test_a_file_saved_before_the_density_calibration_starts_it_on_load(tmp_path):
+    # A model file written before the calibration existed has no calibration_* arrays (and
+    # its configuration, without calibrate_density, reads as the default). It predicts
+    # with its own Gaussian density (factor 1) and starts scoring when it learns on.
+    fc = _trained_flow()
+    fc.save(tmp_path / "new.npz")
+    data = _arrays(tmp_path / "new.npz")
+    old = {k: v for k, v in data.items() if not k.startswith("model/calibration_")}
+    _write(tmp_path / "old.npz", old)
+    again = FlowForecaster.load(tmp_path / "old.npz")
+    assert again.calibration_ is not None and again.calibration_.n_scored_ == 0
+    assert (again.calibration_.spread_, again.calibration_.dof_) == (1.0, np.inf)
+    np.testing.assert_array_equal(again.predict(_pairs(20, 3)[0]), fc.predict(_pairs(20, 3)[0]))
+    x, y = _pairs(400, seed=2)
+    again.partial_fit(x, y)
+    assert again.calibration_.n_scored_ > 0
+
+
 def test_learning_resumes_bit_for_bit(tmp_path):
     x, y = _pairs(260, seed=1)
     whole = FlowForecaster(1, **SMALL).partial_fit(x, y)

@@ -532,6 +532,8 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
                 self.calibration_ = PredictiveCalibration.from_state_arrays(calibration)
             except KeyError as exc:  # named as saved, for the file's error message
                 raise KeyError(f"{_CALIBRATION_PREFIX}{exc.args[0]}") from None
+        elif self.calibrate_density:  # saved before the calibration existed: it starts now
+            self.calibration_ = PredictiveCalibration(COMBINATION_HALF_LIFE)
         if all(k in state for k in _GLOBAL_KEYS):
             self.global_ = RunningGaussian.from_state_arrays(
                 {k.removeprefix("global_"): state[k] for k in _GLOBAL_KEYS}
