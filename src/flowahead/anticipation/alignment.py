@@ -59,7 +59,7 @@ from flowahead.anticipation.features import encode_action
 from flowahead.errors import DataError, InvalidParameterError
 from flowahead.io.recording import Recording
 from flowahead.mixture import IncrementalGMM
-from flowahead.mixture.numerics import log_student
+from flowahead.mixture.numerics import log_student, mahalanobis
 from flowahead.parallel import parallel_map
 
 DEFAULT_MAX_DELAY_S = 1.0
@@ -257,10 +257,8 @@ def student_log_pdf(resid: np.ndarray, cov: np.ndarray, dof: float) -> np.ndarra
     >>> bool(np.isclose(student_log_pdf(r, cov, 3.0)[0], want))
     True
     """
-    chol = np.linalg.cholesky(cov)
-    z = np.linalg.solve(chol, resid.T)
-    logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-    return log_student(np.sum(z * z, axis=0), logdet, resid.shape[1], dof)
+    d2, logdet = mahalanobis(resid, cov)
+    return log_student(d2, logdet, resid.shape[1], dof)
 
 
 def robust_log_likelihoods(

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import logsumexp
 
-from flowahead.mixture.numerics import log_student
+from flowahead.mixture.numerics import log_student, mahalanobis
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,8 @@ class PredictiveMixture:
         for w, mu, cov in zip(self.weights, self.means, self.covariances, strict=True):
             if w <= 0:
                 continue
-            chol = np.linalg.cholesky(cov)
-            sol = np.linalg.solve(chol, y - mu)
-            logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-            terms.append(np.log(w) + log_student(sol @ sol, logdet, y.size, self.dof))
+            d2, logdet = mahalanobis(y - mu, cov)
+            terms.append(np.log(w) + log_student(d2, logdet, y.size, self.dof))
         return float(logsumexp(terms)) if terms else float("-inf")
 
 

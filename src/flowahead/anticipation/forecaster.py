@@ -81,7 +81,7 @@ from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
 from flowahead.errors import InvalidParameterError
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
-from flowahead.mixture.numerics import log_student, mass_share, student_cdf
+from flowahead.mixture.numerics import log_student, mahalanobis, mass_share, student_cdf
 from flowahead.mixture.running_gaussian import RunningGaussian
 
 DEFAULT_GLOBAL_WEIGHT = 0.05
@@ -192,9 +192,8 @@ class MixturePrediction:
         if part is None:
             return ll
         mean, cov = part
-        chol = np.linalg.cholesky(cov)
-        z = np.linalg.solve(chol, (ys - mean).T)
-        q, logdet, dy = np.sum(z * z, axis=0), 2.0 * np.sum(np.log(np.diag(chol))), cov.shape[0]
+        q, logdet = mahalanobis(ys - mean, cov)
+        dy = cov.shape[0]
         w = self.global_weight
         s, nu = np.atleast_1d(spread)[:, None], np.atleast_1d(dof)[:, None]
         ll_global = log_student(q / s**2, logdet + 2.0 * dy * np.log(s), dy, nu)
@@ -448,9 +447,7 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
             if self.combine_linear and self.global_ is not None
             else None
         )
-        self.calibration_ = (
-            PredictiveCalibration(COMBINATION_HALF_LIFE) if self.calibrate_density else None
-        )
+        self.calibration_ = self._new_calibration()
 
     def _model_learn(self, x: np.ndarray, y: np.ndarray) -> None:
         z = np.concatenate([x, y])
@@ -476,6 +473,10 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
         mixture = MixturePrediction._model_predict(self, x[None], idx)[0]
         s = self.scaler.y_scale_
         self.combination_.learn_one(y * s, mixture * s, part[0][0] * s)
+
+    def _new_calibration(self) -> PredictiveCalibration | None:
+        """A calibration that has scored nothing (Gaussian, factor 1), if one is asked for."""
+        return PredictiveCalibration(COMBINATION_HALF_LIFE) if self.calibrate_density else None
 
     def _score_calibration(self, x: np.ndarray, y: np.ndarray) -> None:
         """The pair's log predictive density under every (dof, spread), before the model
@@ -532,8 +533,8 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
                 self.calibration_ = PredictiveCalibration.from_state_arrays(calibration)
             except KeyError as exc:  # named as saved, for the file's error message
                 raise KeyError(f"{_CALIBRATION_PREFIX}{exc.args[0]}") from None
-        elif self.calibrate_density:  # saved before the calibration existed: it starts now
-            self.calibration_ = PredictiveCalibration(COMBINATION_HALF_LIFE)
+        else:  # saved before the calibration existed: it starts now
+            self.calibration_ = self._new_calibration()
         if all(k in state for k in _GLOBAL_KEYS):
             self.global_ = RunningGaussian.from_state_arrays(
                 {k.removeprefix("global_"): state[k] for k in _GLOBAL_KEYS}

@@ -579,8 +579,8 @@ def _configuration(m: Any) -> tuple[Any, ...]:
 def preset_of(model: Any) -> str | None:
     """The preset ("default" or "paper") whose covariance, prediction, mass threshold,
     global component, mean (combined with the linear regression or not) and predictive
-    width (calibrated or not) ``model`` (a ModelSettings) has; None for another
-    configuration.
+    density (calibrated Student t or the Gaussian as learnt) ``model`` (a ModelSettings)
+    has; None for another configuration.
 
     >>> from flowahead.evaluation.settings import ModelSettings
     >>> preset_of(ModelSettings.preset("paper")), preset_of(ModelSettings(mode="map"))

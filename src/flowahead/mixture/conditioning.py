@@ -362,9 +362,7 @@ class ConditionerCache:
             X, input_idx, output_idx, mass_threshold
         )
         targets = self._targets(Y, rows, out_idx)
-        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)
-        if spreads.shape != dofs.shape:
-            raise DataError("spread and dof must have the same length")
+        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
         prec_out, logdet_out = cond["prec_out"][chosen], cond["logdet_out"][chosen]
         dy = out_idx.size
         out = np.empty((spreads.size, rows.shape[0]))

@@ -44,6 +44,21 @@ def log_student(d2: np.ndarray, logdet: np.ndarray, dim: int, dof: float) -> np.
     return np.where(gauss, log_gaussian(d2, logdet, dim), t) if gauss.any() else t
 
 
+def mahalanobis(resid: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, float]:
+    """(r' C^-1 r for each row r of ``resid`` (n, d) or the vector (d,), log|C|) via one
+    Cholesky factorisation of the covariance ``cov``: what :func:`log_gaussian` and
+    :func:`log_student` take.
+
+    >>> cov = np.array([[4.0, 0.0], [0.0, 1.0]])
+    >>> d2, logdet = mahalanobis(np.array([[2.0, 1.0]]), cov)
+    >>> float(d2[0]), bool(np.isclose(logdet, np.log(4.0)))
+    (2.0, True)
+    """
+    chol = np.linalg.cholesky(cov)
+    z = np.linalg.solve(chol, np.asarray(resid, dtype=np.float64).T)
+    return np.sum(z * z, axis=0), 2.0 * float(np.sum(np.log(np.diag(chol))))
+
+
 def student_cdf(z: np.ndarray, dof: float) -> np.ndarray:
     """P(Z <= z) of a standardised Student t (unit variance) with ``dof`` degrees of freedom;
     the normal CDF for ``dof`` infinite.
