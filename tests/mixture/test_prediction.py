@@ -68,9 +68,11 @@ def test_student_t_and_widened_densities_equal_scipy_on_the_gmr_conditional(mode
     pairs = [(1.0, np.inf), (1.5, np.inf), (0.7, 5.0), (1.2, 3.0)]
     spreads, dofs = (np.array(v) for v in zip(*pairs, strict=True))
     logs = model.log_predictive(X, Y, IN, OUT, spread=spreads, dof=dofs)
-    assert logs.shape == (len(pairs), len(X))
+    cdfs = model.marginal_cdf(X, Y, IN, OUT, spread=spreads, dof=dofs)
+    assert logs.shape == (len(pairs), len(X)) and cdfs.shape == (len(pairs), *Y.shape)
     for i, (s, nu) in enumerate(pairs):
         cdf = model.marginal_cdf(X, Y, IN, OUT, spread=s, dof=nu)
+        np.testing.assert_array_equal(cdfs[i], cdf)
         for n, (x, y) in enumerate(zip(X, Y, strict=True)):
             cond = _gmr_of(model).condition(np.array(IN), x)
             cov = cond.covariances * s**2

@@ -235,9 +235,14 @@ class MixturePrediction:
         ll_global = log_student(q / s**2, logdet + 2.0 * dy * np.log(s), dy, nu)
         return np.logaddexp(np.log1p(-w) + ll, np.log(w) + ll_global.reshape(np.shape(ll)))
 
-    def _model_cdf(self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """The predictive CDF of each output at ys, (n, dy)."""
-        spread, dof = self._calibration()
+    def _model_cdf(
+        self, xs: np.ndarray, ys: np.ndarray, idx: np.ndarray, spread: Any = None, dof: Any = None
+    ) -> np.ndarray:
+        """The predictive CDF of each output at ys, (n, dy); with aligned 1-D arrays
+        ``spread`` and ``dof`` (default: the calibrated pair), one block per pair,
+        (len(spread), n, dy)."""
+        if spread is None:
+            spread, dof = self._calibration()
         cdf = self.model_.marginal_cdf(
             xs,
             ys,
@@ -252,8 +257,13 @@ class MixturePrediction:
         if part is None:
             return cdf
         mean, cov = part
-        gcdf = student_cdf((ys - mean) / (spread * np.sqrt(np.diag(cov))), dof)
-        return (1.0 - self.global_weight) * cdf + self.global_weight * gcdf
+        z = (ys - mean) / np.sqrt(np.diag(cov))
+        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)
+        gcdf = np.empty((spreads.size, *z.shape))
+        for nu in np.unique(dofs):
+            pairs = dofs == nu
+            gcdf[pairs] = student_cdf(z[None] / spreads[pairs, None, None], nu)
+        return (1.0 - self.global_weight) * cdf + self.global_weight * gcdf.reshape(cdf.shape)
 
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All components, whatever the mass threshold: rare situations (collisions) live in
@@ -532,21 +542,10 @@ class FlowForecaster(MixturePrediction, StreamForecaster):
 
     def _inside_intervals(self, x: np.ndarray, y: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Per (dof, spread) pair, the share of y's numbers within the central
-        COVERAGE_LEVEL intervals of their predictive marginals given x (the components
-        holding all but 1e-12 of the posterior, which are all that move the CDF)."""
-        w, mu, cov = self._model_predictive(x, idx, spread=1.0)
-        keep = w > 1e-12 * w.max()
-        w = w[keep] / w[keep].sum()
-        z = (y - mu[keep]) / np.sqrt(np.diagonal(cov[keep], axis1=1, axis2=2))
+        COVERAGE_LEVEL intervals of their predictive marginals given x."""
+        u = self._model_cdf(x[None], y[None], idx, PAIR_SPREADS, PAIR_DOFS)[:, 0]
         tail = (1.0 - COVERAGE_LEVEL) / 2.0
-        out = np.empty(PAIR_DOFS.size)
-        for dof in np.unique(PAIR_DOFS):
-            rows = np.flatnonzero(PAIR_DOFS == dof)
-            u = np.einsum(
-                "m,smd->sd", w, student_cdf(z[None] / PAIR_SPREADS[rows, None, None], dof)
-            )
-            out[rows] = ((u > tail) & (u < 1.0 - tail)).mean(axis=1)
-        return out
+        return ((u > tail) & (u < 1.0 - tail)).mean(axis=1)
 
     def _model_predict(self, xs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         mean = super()._model_predict(xs, idx)

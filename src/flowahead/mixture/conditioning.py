@@ -43,6 +43,8 @@ Arrays = dict[str, np.ndarray | None]
 _MAX_CACHED = 8  # distinct input sets (and input/output pairs) kept
 _ROW_CHUNK_ELEMENTS = 2_000_000  # bounds the (n, K, d) temporaries of queries
 _FACTOR_CHUNK_ELEMENTS = 4_000_000  # bounds the (m, D, D) temporaries when refactoring
+#: p(j | x) below this share of the largest is left out of marginal CDFs.
+NEGLIGIBLE_POSTERIOR = 1e-12
 
 
 def chosen_components(store: ComponentStore, mass_threshold: float | None) -> np.ndarray:
@@ -417,29 +419,38 @@ class ConditionerCache:
         input_idx,
         output_idx,
         mass_threshold,
-        spread: float = 1.0,
-        dof: float = np.inf,
+        spread: Any = 1.0,
+        dof: Any = np.inf,
         parameter_uncertainty: bool = False,
     ) -> np.ndarray:
-        """P(y_d <= Y_d | x) of each output dimension d under the conditional mixture, (n, dy).
+        """P(y_d <= Y_d | x) of each output dimension d under the conditional mixture, (n, dy);
+        ``spread`` and ``dof`` equal-length 1-D arrays give one (n, dy) block per pair.
 
         The marginal of one output of a Gaussian mixture is the mixture of its components'
         one-dimensional marginals: sum_j p(j | x) Phi((y_d - m_jd(x)) / sqrt(S_j,dd)) (of a
         Student t mixture, each marginal a Student t with the same degrees of freedom).
+        Components whose p(j | x) is below NEGLIGIBLE_POSTERIOR of the largest in every row
+        of a chunk are left out of it: they move no probability beyond rounding.
         """
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold
         )
         targets = self._targets(Y, rows, out_idx)
-        sd = spread * np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
-        out = np.empty((rows.shape[0], out_idx.size))
+        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
+        sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
+        out = np.empty((spreads.size, rows.shape[0], out_idx.size))
         for part, err, log_h, d2 in self._responsibilities(
             rows, in_idx, chosen, marginal, out_idx.size
         ):
-            z = targets[None, part, :] - self._conditional_means(err, chosen, cond, out_idx)
-            c = self._variance_factor(d2, chosen, parameter_uncertainty)  # (n, m)
-            scale = sd[:, None, :] * np.sqrt(c.T)[:, :, None]
-            out[part] = np.einsum(
-                "nk,knd->nd", normalise_log(log_h)[0], student_cdf(z / scale, dof)
+            h = normalise_log(log_h)[0]  # (n, m)
+            keep = np.flatnonzero(
+                (h > NEGLIGIBLE_POSTERIOR * h.max(axis=1, keepdims=True)).any(axis=0)
             )
-        return out
+            means = self._conditional_means(err[keep], chosen[keep], cond, out_idx)
+            c = self._variance_factor(d2[:, keep], chosen[keep], parameter_uncertainty)
+            z = (targets[None, part, :] - means) / (sd[keep, None, :] * np.sqrt(c.T)[:, :, None])
+            for nu in np.unique(dofs):
+                pairs = np.flatnonzero(dofs == nu)
+                u = student_cdf(z[None] / spreads[pairs, None, None, None], nu)  # (p, m, n, dy)
+                out[pairs, part] = np.einsum("nk,pknd->pnd", h[:, keep], u)
+        return out[0] if np.ndim(spread) == 0 and np.ndim(dof) == 0 else out

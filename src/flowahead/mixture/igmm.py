@@ -567,8 +567,8 @@ class IncrementalGMM:
         output_idx: Any,
         mass_threshold: float | None = None,
         *,
-        spread: float = 1.0,
-        dof: float = np.inf,
+        spread: Any = 1.0,
+        dof: Any = np.inf,
         parameter_uncertainty: bool = False,
     ) -> np.ndarray:
         """P(y_d <= Y_d | x) for each row pair and output dimension d, shape (n, len(output_idx)).
@@ -576,7 +576,9 @@ class IncrementalGMM:
         The probability integral transform of the conditional mixture's one-dimensional
         marginals: uniform on held-out data when the density is calibrated, so the share of
         values within [0.05, 0.95] is the coverage of the 90% central predictive intervals.
-        ``spread``, ``dof``, ``parameter_uncertainty``: as in :meth:`predictive`.
+        ``spread``, ``dof``, ``parameter_uncertainty``: as in :meth:`predictive`;
+        equal-length 1-D arrays of spreads and dofs give one block per pair, shape
+        (len(spread), n, len(output_idx)).
 
         >>> rng = np.random.default_rng(0)
         >>> x = rng.normal(size=4000)
@@ -585,11 +587,13 @@ class IncrementalGMM:
         >>> u = m.marginal_cdf(z[3000:, :1], z[3000:, 1:], [0], [1])
         >>> bool(0.85 < np.mean((u > 0.05) & (u < 0.95)) < 0.95)
         True
+        >>> pairs = {"spread": [1.0, 2.0], "dof": [np.inf, 5.0]}
+        >>> u2 = m.marginal_cdf(z[3000:, :1], z[3000:, 1:], [0], [1], **pairs)
+        >>> u2.shape, bool(np.allclose(u2[0], u))
+        ((2, 1000, 1), True)
         """
         self._require_components()
         spread, dof = _check_calibration(spread, dof)
-        if np.ndim(spread) or np.ndim(dof):
-            raise InvalidParameterError("marginal_cdf takes one spread and one dof")
         return self._conditioners.marginal_cdf(
             X, Y, input_idx, output_idx, mass_threshold, spread, dof, parameter_uncertainty
         )
