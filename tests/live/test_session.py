@@ -102,6 +102,36 @@ def test_thresholds_are_learnt_online_from_the_signals_so_far(recording, fed):
     }
 
 
+class _Silent:
+    """An anticipator that has learnt nothing: its signal is 0 at every tick."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def update(self, *args) -> float:
+        self.inner.update(*args)
+        return 0.0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_a_signal_that_never_rose_keeps_no_threshold(recording):
+    # Regression (a live run whose credit and td thresholds were 5e-324, the smallest
+    # positive float, after a window where their signal was 0 everywhere: any later rise
+    # alarmed). A signal that never rose outside contact sets no threshold; the others
+    # are learnt as before.
+    session = _session(recording, rethreshold_s=20.0, prior_time_to_contact_s=PRIOR_S)
+    session.anticipators["td"] = _Silent(session.anticipators["td"])
+    ticks = _feed(session, recording)
+    assert session.thresholds_learnt
+    assert session.thresholds["td"] == np.inf and not any(t.danger["td"] for t in ticks)
+    last = (recording.n_frames // session.rethreshold_frames) * session.rethreshold_frames
+    signal = np.array([t.danger["credit"] for t in ticks[:last]])
+    expected = choose_threshold(signal, recording.bump[:last], recording.rate_hz)
+    assert 0 < session.thresholds["credit"] == pytest.approx(expected)
+
+
 def test_before_thresholds_are_learnt_ttc_alarms_at_the_prior_time_to_contact(recording, fed):
     # Independent truth: the expansion rate of the flow now and of the forecast, computed
     # by a fresh ExpansionFeatures; the alarm must be exactly "contact within the prior".

@@ -216,7 +216,9 @@ def choose_threshold(
     """Lowest threshold whose false-alarm rate stays within the budget (on given data).
 
     Candidates are the quantiles of the signal outside contact. Pick it on learning data,
-    then apply it to held-out data.
+    then apply it to held-out data. Where no candidate keeps the budget, the threshold is
+    just above the largest: a signal that never rose above 0 outside contact (see
+    :func:`rose_outside_contact`) gets the smallest positive number, so any rise alarms.
     """
     s, b = _check(signal, bump)
     free = s[np.isfinite(s) & ~contact_mask(b, rate_hz, min_gap_s)]
@@ -228,6 +230,23 @@ def choose_threshold(
         if not np.isfinite(fa) or fa <= max_false_alarms_per_min:
             return float(thr)
     return float(np.nextafter(candidates[-1], np.inf)) if candidates.size else 1.0
+
+
+def rose_outside_contact(
+    signal: np.ndarray, bump: np.ndarray, rate_hz: float, min_gap_s: float = DEFAULT_MIN_GAP_S
+) -> bool:
+    """Whether the signal was above 0 at some finite tick outside contact: without that,
+    data holds nothing to set a threshold by (an anticipator that has not learnt yet).
+
+    >>> bump = np.array([0, 0, 0, 1, 1, 0], bool)
+    >>> rose_outside_contact(np.array([0, 0, 0, 0.9, 0.8, 0]), bump, 1.0)
+    False
+    >>> rose_outside_contact(np.array([0, 0.2, 0, 0.9, 0.8, 0]), bump, 1.0)
+    True
+    """
+    s, b = _check(signal, bump)
+    free = np.isfinite(s) & ~contact_mask(b, rate_hz, min_gap_s)
+    return bool((s[free] > 0).any())
 
 
 def collision_summary(

@@ -46,6 +46,7 @@ from flowahead.evaluation.collision_metrics import (
     bump_onsets,
     choose_threshold,
     pr_auc,
+    rose_outside_contact,
 )
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.io.actions import action_from_command
@@ -416,6 +417,8 @@ class Session:
         for name, values in h.signals.items():
             s = np.asarray(values[start:], dtype=np.float64)
             s[hidden] = np.nan
+            if not rose_outside_contact(s, bump, self.rate_hz):
+                continue  # nothing yet to scale a threshold by: it keeps its own
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
             )
