@@ -105,6 +105,21 @@ def test_student_t_and_widened_densities_equal_scipy_on_the_gmr_conditional(mode
     np.testing.assert_allclose(one, logs[2], rtol=1e-12)
 
 
+def test_marginal_cdf_of_a_row_without_density_is_nan_alone_or_batched(model):
+    # A query so far out that every component's density underflows has no conditional
+    # mixture: its CDF is NaN, whichever rows share its chunk (components that are
+    # negligible for every row of a chunk are left out of it), and a normal row beside
+    # it keeps its own value (to the 1e-12 posterior share that the filter may drop).
+    far = np.full((1, len(IN)), 1e200)
+    near = _queries(1)
+    y = np.zeros((1, len(OUT)))
+    alone = model.marginal_cdf(far, y, IN, OUT)
+    batched = model.marginal_cdf(np.vstack([near, far]), np.vstack([y, y]), IN, OUT)
+    assert np.isnan(alone).all() and np.isnan(batched[1]).all()
+    np.testing.assert_allclose(batched[0], model.marginal_cdf(near, y, IN, OUT)[0], atol=1e-10)
+    assert np.isfinite(batched[0]).all()
+
+
 def test_map_mode_returns_the_most_probable_components_conditional_mean(model):
     X = _queries(20)
     got = model.predict(X, IN, OUT, mode="map")

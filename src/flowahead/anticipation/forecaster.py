@@ -212,6 +212,8 @@ class MixturePrediction:
     ) -> np.ndarray:
         """log p(ys | xs) per row, (n,); with aligned 1-D arrays ``spread`` and ``dof``
         (default: the calibrated pair), one row per pair, (len(spread), n)."""
+        if (spread is None) != (dof is None):
+            raise ValueError("give both spread and dof, or neither")
         if spread is None:
             spread, dof = self._calibration()
         ll = self.model_.log_predictive(
@@ -241,6 +243,8 @@ class MixturePrediction:
         """The predictive CDF of each output at ys, (n, dy); with aligned 1-D arrays
         ``spread`` and ``dof`` (default: the calibrated pair), one block per pair,
         (len(spread), n, dy)."""
+        if (spread is None) != (dof is None):
+            raise ValueError("give both spread and dof, or neither")
         if spread is None:
             spread, dof = self._calibration()
         cdf = self.model_.marginal_cdf(

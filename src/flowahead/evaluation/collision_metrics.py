@@ -216,9 +216,10 @@ def choose_threshold(
     """Lowest threshold whose false-alarm rate stays within the budget (on given data).
 
     Candidates are the quantiles of the signal outside contact. Pick it on learning data,
-    then apply it to held-out data. Where no candidate keeps the budget, the threshold is
-    just above the largest: a signal that never rose above 0 outside contact (see
-    :func:`rose_outside_contact`) gets the smallest positive number, so any rise alarms.
+    then apply it to held-out data. Only positive candidates count; where none keeps the
+    budget, the threshold is just above the largest value outside contact (1.0 where there
+    is none): a signal whose largest value there is 0 gets the smallest positive number,
+    so that any rise alarms (a live Session first asks :func:`rose_outside_contact`).
     """
     s, b = _check(signal, bump)
     free = s[np.isfinite(s) & ~contact_mask(b, rate_hz, min_gap_s)]

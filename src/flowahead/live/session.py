@@ -414,6 +414,7 @@ class Session:
             return
         if hidden.mean() > MAX_HIDDEN_SHARE:
             return
+        chosen = False
         for name, values in h.signals.items():
             s = np.asarray(values[start:], dtype=np.float64)
             s[hidden] = np.nan
@@ -422,7 +423,8 @@ class Session:
             self.thresholds[name] = choose_threshold(
                 s, bump, self.rate_hz, self.max_false_alarms_per_min
             )
-        self.thresholds_learnt = True
+            chosen = True
+        self.thresholds_learnt = self.thresholds_learnt or chosen
         if self.auto_main:
             end = len(h.bump) if self._first_hidden is None else self._first_hidden
             before = np.asarray(h.bump[:end], dtype=bool)

@@ -439,13 +439,13 @@ class ConditionerCache:
         spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
         sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
         out = np.empty((spreads.size, rows.shape[0], out_idx.size))
+        per_dof = int(np.unique(dofs, return_counts=True)[1].max())  # pairs computed at once
         for part, err, log_h, d2 in self._responsibilities(
-            rows, in_idx, chosen, marginal, out_idx.size
+            rows, in_idx, chosen, marginal, out_idx.size * per_dof
         ):
-            h = normalise_log(log_h)[0]  # (n, m)
-            keep = np.flatnonzero(
-                (h > NEGLIGIBLE_POSTERIOR * h.max(axis=1, keepdims=True)).any(axis=0)
-            )
+            h = normalise_log(log_h)[0]  # (n, m); a row with no finite density is NaN
+            negligible = h <= NEGLIGIBLE_POSTERIOR * h.max(axis=1, keepdims=True)
+            keep = np.flatnonzero(~negligible.all(axis=0))  # NaN rows keep all: stay NaN
             means = self._conditional_means(err[keep], chosen[keep], cond, out_idx)
             c = self._variance_factor(d2[:, keep], chosen[keep], parameter_uncertainty)
             z = (targets[None, part, :] - means) / (sd[keep, None, :] * np.sqrt(c.T)[:, :, None])
