@@ -304,9 +304,9 @@ class BatchGMMForecaster(MixturePrediction, _OfflineForecaster):
         self._ensure_fitted()
         return super()._model_predict(xs, idx)
 
-    def _model_predictive(self, x, idx, spread=None):
+    def _model_predictive(self, x, idx):
         self._ensure_fitted()
-        return super()._model_predictive(x, idx, spread)
+        return super()._model_predictive(x, idx)
 
     def _model_log_predictive(self, xs, ys, idx):
         self._ensure_fitted()

@@ -99,7 +99,7 @@ from flowahead.anticipation.stream import DEFAULT_WARMUP, StreamForecaster
 from flowahead.errors import InvalidParameterError
 from flowahead.grid import DEFAULT_GRID, Grid
 from flowahead.mixture import IncrementalGMM
-from flowahead.mixture.numerics import log_student, mahalanobis, mass_share, student_cdf
+from flowahead.mixture.numerics import log_student, mahalanobis, mass_share, student_cdf_pairs
 from flowahead.mixture.running_gaussian import RunningGaussian
 
 DEFAULT_GLOBAL_WEIGHT = 0.05
@@ -182,12 +182,11 @@ class MixturePrediction:
         )
 
     def _model_predictive(
-        self, x: np.ndarray, idx: np.ndarray, spread: float | None = None
+        self, x: np.ndarray, idx: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(weights, means, covariances) given x, the global component last; the
-        covariances at ``spread`` (default: the calibrated one)."""
-        if spread is None:
-            spread, _ = self._calibration()
+        """(weights, means, covariances) given x, the global component last, at the
+        calibrated spread."""
+        spread, _ = self._calibration()
         w, mu, cov = self.model_.predictive(
             x,
             idx,
@@ -262,11 +261,7 @@ class MixturePrediction:
             return cdf
         mean, cov = part
         z = (ys - mean) / np.sqrt(np.diag(cov))
-        spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)
-        gcdf = np.empty((spreads.size, *z.shape))
-        for nu in np.unique(dofs):
-            pairs = dofs == nu
-            gcdf[pairs] = student_cdf(z[None] / spreads[pairs, None, None], nu)
+        gcdf = student_cdf_pairs(z, np.atleast_1d(spread), np.atleast_1d(dof))
         return (1.0 - self.global_weight) * cdf + self.global_weight * gcdf.reshape(cdf.shape)
 
     def _model_activations(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

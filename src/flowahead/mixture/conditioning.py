@@ -26,7 +26,7 @@ from flowahead.mixture.numerics import (
     normalise_log,
     regularised_precision,
     select_by_mass,
-    student_cdf,
+    student_cdf_pairs,
     symmetrise,
 )
 from flowahead.mixture.screening import keep_mask, worth_screening
@@ -439,9 +439,12 @@ class ConditionerCache:
         spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
         sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
         out = np.empty((spreads.size, rows.shape[0], out_idx.size))
-        per_dof = int(np.unique(dofs, return_counts=True)[1].max())  # pairs computed at once
         for part, err, log_h, d2 in self._responsibilities(
-            rows, in_idx, chosen, marginal, out_idx.size * per_dof
+            rows,
+            in_idx,
+            chosen,
+            marginal,
+            out_idx.size * spreads.size,  # (p, m, n, dy) below
         ):
             h = normalise_log(log_h)[0]  # (n, m); a row with no finite density is NaN
             negligible = h <= NEGLIGIBLE_POSTERIOR * h.max(axis=1, keepdims=True)
@@ -449,8 +452,6 @@ class ConditionerCache:
             means = self._conditional_means(err[keep], chosen[keep], cond, out_idx)
             c = self._variance_factor(d2[:, keep], chosen[keep], parameter_uncertainty)
             z = (targets[None, part, :] - means) / (sd[keep, None, :] * np.sqrt(c.T)[:, :, None])
-            for nu in np.unique(dofs):
-                pairs = np.flatnonzero(dofs == nu)
-                u = student_cdf(z[None] / spreads[pairs, None, None, None], nu)  # (p, m, n, dy)
-                out[pairs, part] = np.einsum("nk,pknd->pnd", h[:, keep], u)
+            u = student_cdf_pairs(z, spreads, dofs)  # (p, m, n, dy)
+            out[:, part] = np.einsum("nk,pknd->pnd", h[:, keep], u)
         return out[0] if np.ndim(spread) == 0 and np.ndim(dof) == 0 else out

@@ -71,6 +71,23 @@ def student_cdf(z: np.ndarray, dof: float) -> np.ndarray:
     return stdtr(dof, z * np.sqrt(dof / (dof - 2.0)))
 
 
+def student_cdf_pairs(z: np.ndarray, spreads: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """:func:`student_cdf` of z / s with dof nu for each aligned (s, nu) pair of the 1-D
+    arrays ``spreads`` and ``dofs``: shape (len(spreads), *z.shape).
+
+    >>> u = student_cdf_pairs(np.array([1.0]), np.array([1.0, 2.0]), np.array([np.inf, 5.0]))
+    >>> bool(np.allclose(u[:, 0], [student_cdf(1.0, np.inf), student_cdf(0.5, 5.0)]))
+    True
+    """
+    z = np.asarray(z, dtype=np.float64)
+    out = np.empty((spreads.size, *z.shape))
+    scale = (slice(None),) + (None,) * z.ndim
+    for nu in np.unique(dofs):
+        pairs = dofs == nu
+        out[pairs] = student_cdf(z[None] / spreads[pairs][scale], nu)
+    return out
+
+
 def normalise_log(logp: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Return (probabilities, log normaliser) of unnormalised log-probabilities along ``axis``."""
     top = np.max(logp, axis=axis, keepdims=True)
