@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flowahead.mixture import IncrementalGMM, igmm, screening
+from flowahead.mixture import IncrementalGMM, SlopePrior, igmm, screening
 
 
 def _robot_like(n, seed):
@@ -106,6 +106,59 @@ def test_screened_single_row_queries_equal_exhaustive_ones(monkeypatch):
             atol=1e-15,
         )
     assert np.mean(kept) < 0.3 * model.n_components
+
+
+def _joint(rng, k, dx, dy):
+    """k random full covariances over dx + dy dimensions (inputs and outputs correlated)."""
+    root = rng.normal(size=(k, dx + dy, dx + dy)) * 0.4
+    return root @ np.swapaxes(root, 1, 2) + 0.3 * np.eye(dx + dy)
+
+
+@pytest.mark.parametrize("uncertainty", [False, True])
+def test_screened_single_row_densities_equal_exhaustive_ones(monkeypatch, uncertainty):
+    """log p(y | x) and the marginal CDFs of one row, screened, equal the exhaustive ones
+    at several (spread, dof) pairs, with a slope prior, also for an outcome that only a
+    skipped component explains (its h_j(x) is e^-70 of the best, its prediction is y)."""
+    monkeypatch.setattr(screening, "MIN_WORK", 0)
+    rng = np.random.default_rng(65)
+    k, dx, dy = 40, 4, 2
+    means = rng.normal(size=(k, dx + dy)) * 40
+    covs = _joint(rng, k, dx, dy)
+    x = means[0, :dx] + 0.1
+    means[1, :dx] = x + [12.0, 0, 0, 0]  # coordinate bound alone: e^-72 of component 0
+    covs[1] = np.diag([1.0] * dx + [1e-4] * dy)  # a sharp output where y is
+    y = means[0, dx:] + 10.0 * np.sqrt(np.diag(covs[0])[dx:])
+    means[1, dx:] = y
+    args = (np.full(k, 5.0), means, covs)
+    model = IncrementalGMM.from_components(*args, initial_std=1.0)
+    exhaustive = IncrementalGMM.from_components(*args, initial_std=1.0, screen=False)
+    inputs, outputs = np.arange(dx), np.arange(dx, dx + dy)
+    kept, skipped, _ = model._conditioners._screened(
+        x[None], inputs, np.arange(k), model._conditioners.marginal(inputs), dy
+    )
+    assert 1 in skipped and kept.size < 5  # the test's premise: component 1 is screened out
+    options = {
+        "spread": [0.5, 1.0, 2.0],
+        "dof": [np.inf, 5.0, 3.0],
+        "parameter_uncertainty": uncertainty,
+        # no slope on the input where x is far from component 1: its prediction stays y
+        "slope_prior": SlopePrior(np.c_[np.zeros(dy), rng.normal(size=(dy, dx - 1))], 10.0),
+    }
+    near = [(x + rng.normal(size=dx), means[0, dx:] + rng.normal(size=dy)) for _ in range(20)]
+    rows = [(x, y), *near]
+    for xq, yq in rows:
+        for query in ("log_predictive", "marginal_cdf"):
+            got = getattr(model, query)(xq[None], yq[None], inputs, outputs, **options)
+            want = getattr(exhaustive, query)(xq[None], yq[None], inputs, outputs, **options)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    # and under the Gaussian pair component 1 is what explains y: without it the density
+    # is far lower (Student t tails of component 0 reach y)
+    rest = np.setdiff1d(np.arange(k), [1])
+    without = IncrementalGMM.from_components(
+        args[0][rest], means[rest], covs[rest], initial_std=1.0, screen=False
+    )
+    ll = exhaustive.log_predictive(x[None], y[None], inputs, outputs, **options)[:, 0]
+    assert ll[0] > without.log_predictive(x[None], y[None], inputs, outputs, **options)[0, 0] + 100
 
 
 @pytest.mark.parametrize("covariance", ["full", "block"])

@@ -21,6 +21,7 @@ import numpy as np
 from flowahead.errors import DataError, InvalidParameterError
 from flowahead.mixture.kernels import coordinate_bounds
 from flowahead.mixture.numerics import (
+    LOG_2PI,
     log_gaussian,
     log_student,
     normalise_log,
@@ -29,7 +30,7 @@ from flowahead.mixture.numerics import (
     student_cdf_pairs,
     symmetrise,
 )
-from flowahead.mixture.screening import keep_mask, worth_screening
+from flowahead.mixture.screening import NEGLIGIBLE_LOG, keep_mask, worth_screening
 from flowahead.mixture.store import ComponentStore
 from flowahead.mixture.validation import (
     as_samples,
@@ -343,10 +344,19 @@ class ConditionerCache:
         Skipped ones have h_j below e^-40 / K of the best (screening.py), so predictions
         and responsibilities are unchanged beyond rounding (theirs are reported as 0).
         """
+        return self._screened(X, in_idx, chosen, marginal, dy)[0]
+
+    def _screened(
+        self, X: np.ndarray, in_idx: np.ndarray, chosen: np.ndarray, marginal: Arrays, dy: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(kept, skipped, upper): ``_screen``'s kept components, the skipped ones and an
+        upper bound on each skipped one's log h_j(x) (the constant of _responsibilities'
+        log h included); nothing skipped for several rows or when screening does not pay."""
         store = self.store
         dx = in_idx.size
+        nothing = chosen[:0], np.empty(0)
         if X.shape[0] != 1 or not worth_screening(chosen.size, dx * (dx + dy)):
-            return chosen
+            return (chosen, *nothing)
         mean_in = store.mean[chosen][:, in_idx]
         log_sp, logdet = np.log(store.sp[chosen]), marginal["logdet_in"][chosen]
         _, upper, probe = coordinate_bounds(
@@ -355,7 +365,20 @@ class ConditionerCache:
         e = X[0] - mean_in[probe]
         d2 = float(e @ marginal["prec_in"][chosen[probe]] @ e)
         keep = keep_mask(upper, log_sp[probe] - 0.5 * (logdet[probe] + d2), 0.0)
-        return chosen if keep is None else chosen[keep]
+        if keep is None:
+            return (chosen, *nothing)
+        return chosen[keep], chosen[~keep], upper[~keep] - 0.5 * dx * LOG_2PI
+
+    @staticmethod
+    def _could_matter(
+        log_h_bound: np.ndarray, logdet_out: np.ndarray, peak: np.ndarray, cut: np.ndarray
+    ) -> np.ndarray:
+        """Which skipped components' h_j(x) p_j(y | x) could exceed e^cut for some
+        (spread, dof) pair: bounded by ``log_h_bound`` + ``peak`` - log|S_j| / 2, where
+        ``peak`` (pairs,) is the log density at its own mean of an output density with
+        |S| = 1 (no y exceeds it; the variance factor only lowers it)."""
+        bound = peak[:, None] + (log_h_bound - 0.5 * logdet_out)[None, :]
+        return (bound > cut[:, None]).any(axis=0)
 
     def _conditional_means(
         self, err, chosen, cond: Arrays, out_idx: np.ndarray, prior: SlopePrior | None
@@ -472,26 +495,61 @@ class ConditionerCache:
         dof: Any = np.inf,
         parameter_uncertainty: bool = False,
         slope_prior: SlopePrior | None = None,
+        *,
+        screen: bool = False,
     ) -> np.ndarray:
         """log p(y | x) per row, (n,); ``spread`` and ``dof`` equal-length 1-D arrays give
-        one row of them per (spread, dof) pair, (len(spread), n)."""
+        one row of them per (spread, dof) pair, (len(spread), n).
+
+        With ``screen``, a single row is scored on the components ``_screened`` keeps, and
+        the skipped ones are checked to be negligible in the density too: each one's
+        h_j(x) p_j(y | x) is at most its bound on h_j(x) times the peak of its density
+        (the density at its own mean, which no y exceeds). A skipped component whose
+        bound could reach e^-40 / (number skipped) of what the kept ones give (y far from
+        all of them, near its prediction) gets its exact h_j(x), a far tighter bound, and
+        is scored too if that still could; the others together stay below e^-40 of the
+        density, so the result is the exhaustive one beyond rounding.
+        """
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold, slope_prior
         )
         targets = self._targets(Y, rows, out_idx)
         spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
-        prec_out, logdet_out = cond["prec_out"][chosen], cond["logdet_out"][chosen]
         dy = out_idx.size
-        out = np.empty((spreads.size, rows.shape[0]))
-        for part, err, log_h, d2 in self._responsibilities(rows, in_idx, chosen, marginal, dy):
-            means = self._conditional_means(err, chosen, cond, out_idx, slope_prior)
-            resid = targets[None, part, :] - means
-            c = self._variance_factor(d2, chosen, parameter_uncertainty)  # S_j(x) = c S_j
-            q = np.einsum("knd,knd->nk", resid, np.matmul(resid, prec_out)) / c
-            logdet = logdet_out + dy * np.log(c)
-            s, nu = spreads[:, None, None], dofs[:, None, None]  # every S_j times s**2
-            dens = log_student(q[None] / s**2, logdet[None] + 2.0 * dy * np.log(s), dy, nu)
-            out[:, part] = normalise_log(log_h[None] + dens)[1] - normalise_log(log_h)[1]
+        kept, skipped, upper = (chosen, chosen[:0], None)
+        if screen:
+            kept, skipped, upper = self._screened(rows, in_idx, chosen, marginal, dy)
+
+        def scored(comps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            pick = slice(None) if comps.size == self.store.k else comps  # no copy of all
+            prec_out, logdet_out = cond["prec_out"][pick], cond["logdet_out"][pick]
+            num, den = np.empty((spreads.size, rows.shape[0])), np.empty(rows.shape[0])
+            for part, err, log_h, d2 in self._responsibilities(rows, in_idx, comps, marginal, dy):
+                means = self._conditional_means(err, comps, cond, out_idx, slope_prior)
+                resid = targets[None, part, :] - means
+                c = self._variance_factor(d2, comps, parameter_uncertainty)  # S_j(x) = c S_j
+                q = np.einsum("knd,knd->nk", resid, np.matmul(resid, prec_out)) / c
+                logdet = logdet_out + dy * np.log(c)
+                s, nu = spreads[:, None, None], dofs[:, None, None]  # every S_j times s**2
+                dens = log_student(q[None] / s**2, logdet[None] + 2.0 * dy * np.log(s), dy, nu)
+                num[:, part] = normalise_log(log_h[None] + dens)[1]
+                den[part] = normalise_log(log_h)[1]
+            return num, den
+
+        num, den = scored(kept)
+        if skipped.size:
+            peak = log_student(0.0, 2.0 * dy * np.log(spreads), dy, dofs)  # at |S_j| = 1
+            cut = num[:, 0] - NEGLIGIBLE_LOG - np.log(skipped.size)
+            logdet_out = cond["logdet_out"][skipped]
+            suspect = self._could_matter(upper, logdet_out, peak, cut)
+            if suspect.any():  # the exact log h_j(x) of those: a far tighter bound
+                upper = upper.copy()
+                terms = self._responsibilities(rows, in_idx, skipped[suspect], marginal, 0)
+                upper[suspect] = next(terms)[2][0]
+                suspect = self._could_matter(upper, logdet_out, peak, cut)
+            if suspect.any():
+                num, den = scored(np.sort(np.concatenate([kept, skipped[suspect]])))
+        out = num - den
         return out[0] if np.ndim(spread) == 0 and np.ndim(dof) == 0 else out
 
     def marginal_cdf(
@@ -505,6 +563,8 @@ class ConditionerCache:
         dof: Any = np.inf,
         parameter_uncertainty: bool = False,
         slope_prior: SlopePrior | None = None,
+        *,
+        screen: bool = False,
     ) -> np.ndarray:
         """P(y_d <= Y_d | x) of each output dimension d under the conditional mixture, (n, dy);
         ``spread`` and ``dof`` equal-length 1-D arrays give one (n, dy) block per pair.
@@ -513,14 +573,19 @@ class ConditionerCache:
         one-dimensional marginals: sum_j p(j | x) Phi((y_d - m_jd(x)) / sqrt(S_j,dd)) (of a
         Student t mixture, each marginal a Student t with the same degrees of freedom).
         Components whose p(j | x) is below NEGLIGIBLE_POSTERIOR of the largest in every row
-        of a chunk are left out of it: they move no probability beyond rounding.
+        of a chunk are left out of it: they move no probability beyond rounding. With
+        ``screen``, a single row skips the components ``_screened`` shows to be below
+        e^-40 / K of the largest before any is evaluated (a CDF is at most 1, so together
+        they move at most e^-40 of probability).
         """
         rows, in_idx, out_idx, chosen, marginal, cond = self._setup(
             X, input_idx, output_idx, mass_threshold, slope_prior
         )
         targets = self._targets(Y, rows, out_idx)
         spreads, dofs = np.atleast_1d(spread), np.atleast_1d(dof)  # checked by the caller
-        sd = np.sqrt(np.diagonal(cond["cov_out"][chosen], axis1=1, axis2=2))  # (m, dy)
+        if screen:
+            chosen = self._screen(rows, in_idx, chosen, marginal, out_idx.size)
+        sd = np.sqrt(np.diagonal(cond["cov_out"], axis1=1, axis2=2)[chosen])  # (m, dy)
         out = np.empty((spreads.size, rows.shape[0], out_idx.size))
         for part, err, log_h, d2 in self._responsibilities(
             rows,

@@ -94,7 +94,9 @@ class IncrementalGMM:
         block mode then the smallest block's exact distance plus that bound on the others)
         shows to be negligible (below min(skip_posterior, e^-40) / K; see
         :mod:`flowahead.mixture.screening`). Results are unchanged beyond rounding; their
-        posteriors are reported as 0.
+        posteriors are reported as 0. Single-row predictions, predictive densities and
+        marginal CDFs skip the components a bound on their input marginal shows to be
+        negligible (a density also checks that no skipped component could explain y).
 
     Attributes
     ----------
@@ -593,6 +595,7 @@ class IncrementalGMM:
             dof,
             parameter_uncertainty,
             slope_prior,
+            screen=self.screen,
         )
 
     def marginal_cdf(
@@ -641,6 +644,7 @@ class IncrementalGMM:
             dof,
             parameter_uncertainty,
             slope_prior,
+            screen=self.screen,
         )
 
     # ------------------------------------------------------------------ persistence
