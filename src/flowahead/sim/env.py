@@ -19,12 +19,20 @@ from flowahead.errors import InvalidParameterError
 from flowahead.io.actions import ACTION_COMMANDS
 from flowahead.sim.actuation import ActuationModel, WheelEncoders
 from flowahead.sim.config import SimConfig
-from flowahead.sim.model import build_model
+from flowahead.sim.model import TABLE_TOP, build_model
 from flowahead.sim.renderer import RgbdRenderer, camera_pose
 from flowahead.sim.robot import COLLISION_GROUP, CameraMount
-from flowahead.sim.world import RoomLayout, generate_room
+from flowahead.sim.world import TABLE_HEIGHTS, RoomLayout, generate_room
 
 MAX_LINEAR = 1.0  # m/s, bounds of the continuous action space
+#: Heights (m) of the range rays: the bumper, the mast, and table tops, which the chassis
+#: passes under but the mast hits. A top spans [h - 2 TABLE_TOP, h] for a table height h
+#: in TABLE_HEIGHTS; rays TABLE_TOP apart along the tops' centres put one at least
+#: TABLE_TOP / 2 inside every top (a ray along a face's edge may miss it).
+RANGE_HEIGHTS = (0.1, 0.55) + tuple(
+    round(float(h), 4)
+    for h in np.arange(TABLE_HEIGHTS[0] - TABLE_TOP, TABLE_HEIGHTS[1] - TABLE_TOP + 1e-9, TABLE_TOP)
+)
 MAX_ANGULAR = 2.0  # rad/s
 
 
@@ -161,11 +169,12 @@ class RobotEnv(gym.Env):
         vx, vy, w = self.data.qvel[:3]
         return np.array([vx * np.cos(yaw) + vy * np.sin(yaw), w])
 
-    def ranges(self, angles: np.ndarray, heights=(0.1, 0.55, 0.85)) -> np.ndarray:
+    def ranges(self, angles: np.ndarray, heights=RANGE_HEIGHTS) -> np.ndarray:
         """Distance from the axle midpoint to the nearest obstacle along each bearing.
 
-        Rays are cast horizontally at several heights (bumper, mast, table tops) against
-        the collision geometry; the minimum over heights is returned (inf if none hit).
+        Rays are cast horizontally at several heights (bumper, mast, table tops:
+        RANGE_HEIGHTS) against the collision geometry; the minimum over heights is
+        returned (inf if none hit).
         """
         x, y, yaw = self.robot_pose()
         group = np.zeros(6, np.uint8)

@@ -21,6 +21,8 @@ PASSAGE = 0.75
 ROBOT_CLEARANCE = 0.45
 
 FURNITURE_KINDS = ("box", "cabinet", "table", "cylinder")
+#: Range of table heights (m): the top of their table tops.
+TABLE_HEIGHTS = (0.72, 0.78)
 # Texture kind used by each kind of piece (one material per kind in a room).
 MATERIAL_OF = {
     "wall": "wall",
@@ -162,7 +164,7 @@ def _random_piece(rng: np.random.Generator, kind: str, width: float, depth: floa
         height = rng.uniform(1.2, 2.0)
     elif kind == "table":
         half = (rng.uniform(0.4, 0.8), rng.uniform(0.3, 0.5))
-        height = rng.uniform(0.72, 0.78)
+        height = rng.uniform(*TABLE_HEIGHTS)
     elif kind == "seat":
         half = (rng.uniform(0.22, 0.3),) * 2
         height = rng.uniform(0.42, 0.5)
