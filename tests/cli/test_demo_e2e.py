@@ -34,8 +34,12 @@ def _check_run(out):
     assert set(pred["paper_configuration"]) == {"with_action", "without_action"}
     assert 0.0 <= pred["with_action"]["interval_coverage_90"] <= 1.0
     assert align["uncertainty_frames"] >= 0 and isinstance(align["ambiguous"], bool)
-    lo, hi = metrics["collision"]["recall_at_1s_ci"]
-    assert 0.0 <= lo <= metrics["collision"]["recall_at_1s"] <= hi <= 1.0
+    ci = metrics["collision"]["recall_at_1s_ci"]
+    if metrics["collision"]["n_bumps"] >= 2:
+        lo, hi = ci
+        assert 0.0 <= lo <= metrics["collision"]["recall_at_1s"] <= hi <= 1.0
+    else:  # one held-out bump: no interval (the contract's null)
+        assert ci is None
     assert metrics["run"]["simulated"] and metrics["run"]["actuation_delay_s"] == 0.4
     report = out / "report.html"
     assert check_report(report) == []
