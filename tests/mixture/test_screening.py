@@ -129,6 +129,12 @@ def test_screened_single_row_densities_equal_exhaustive_ones(monkeypatch, uncert
     covs[1] = np.diag([1.0] * dx + [1e-4] * dy)  # a sharp output where y is
     y = means[0, dx:] + 10.0 * np.sqrt(np.diag(covs[0])[dx:])
     means[1, dx:] = y
+    # component 2: its coordinate bound (e^-50) is loose, its exact h (e^-200) is not, and
+    # its sharp output sits where the rows near component 0 put y: a suspect that the
+    # exact h clears
+    means[2, :dx] = x + 10.0
+    covs[2] = np.diag([1.0] * dx + [1e-4] * dy)
+    means[2, dx:] = means[0, dx:]
     args = (np.full(k, 5.0), means, covs)
     model = IncrementalGMM.from_components(*args, initial_std=1.0)
     exhaustive = IncrementalGMM.from_components(*args, initial_std=1.0, screen=False)
@@ -136,7 +142,7 @@ def test_screened_single_row_densities_equal_exhaustive_ones(monkeypatch, uncert
     kept, skipped, _ = model._conditioners._screened(
         x[None], inputs, np.arange(k), model._conditioners.marginal(inputs), dy
     )
-    assert 1 in skipped and kept.size < 5  # the test's premise: component 1 is screened out
+    assert {1, 2} <= set(skipped) and kept.size < 5  # the premise: 1 and 2 are screened out
     options = {
         "spread": [0.5, 1.0, 2.0],
         "dof": [np.inf, 5.0, 3.0],
