@@ -97,13 +97,17 @@ def test_predictive_mixture_agrees_with_log_likelihood(synth):
         fc.log_likelihood(x[t], y[t])[0], rel=1e-6, abs=1e-6
     )
     mix = forecast.predictive
-    # The last component is the global one (weight global_weight); the mean is the
-    # mixture's own, i.e. that of the other components.
+    # The last component is the global one (weight global_weight); without the shrinkage
+    # of the components' levels toward the global line (which only the mean forecast
+    # applies), the mean is the mixture's own, i.e. that of the other components.
     assert mix.weights[-1] == pytest.approx(fc.global_weight)
-    w = mix.weights[:-1] / mix.weights[:-1].sum()
+    fc.slope_prior = 0.0
+    plain = fc.predict_one(synth.flow[t], int(synth.action[t]), synth.velocity[t])
+    w0 = plain.predictive.weights[:-1] / plain.predictive.weights[:-1].sum()
     np.testing.assert_allclose(
-        np.einsum("k,kd->d", w, mix.means[:-1]), forecast.mean.ravel(), atol=1e-8
+        np.einsum("k,kd->d", w0, plain.predictive.means[:-1]), plain.mean.ravel(), atol=1e-8
     )
+    assert np.abs(plain.mean - forecast.mean).max() > 1e-6  # the levels moved the mean
 
 
 def test_scott_rule_and_bad_options():
@@ -228,8 +232,9 @@ def test_model_size_knobs_pruning_cap_and_the_mass_share(synth):
 
 
 def test_each_components_slope_is_shrunk_toward_the_global_regressions(synth):
-    """The mean is GMR with each component's slope B_j replaced by B_j + s_j (B_g - B_j),
-    s_j = slope_prior / (sp_j + slope_prior), B_g the global component's slope: recomputed
+    """The mean is GMR with each component's regression mu_j^O + B_j (x - mu_j^I) replaced
+    by (1 - s_j) (mu_j^O + B_j (x - mu_j^I)) + s_j (c_g + B_g x), s_j = slope_prior /
+    (sp_j + slope_prior), c_g + B_g x the global component's regression line: recomputed
     here from the model's public attributes (scaled units, then back to flow)."""
     fc = FlowForecaster(4, grid=GRID, combine_linear=False, slope_prior=30.0)
     _stream(fc, synth, stop=900)
@@ -238,16 +243,17 @@ def test_each_components_slope_is_shrunk_toward_the_global_regressions(synth):
     xs = fc.scaler.transform_x(X)
     m, dx = fc.model_, fc.spec.input_dim
     i, o = np.arange(dx), fc.spec.output_idx
-    g = fc.global_.covariance_
+    g, g_mean = fc.global_.covariance_, fc.global_.mean_
     slope_g = np.linalg.solve(g[np.ix_(i, i)], g[np.ix_(i, o)]).T
+    line = g_mean[o] + (xs - g_mean[i]) @ slope_g.T  # the global regression at x
     post = m.predict_proba(xs, i)
     ys = np.zeros((len(X), o.size))
     for j in range(m.n_components):
         c = m.covariances_[j]
         own = np.linalg.solve(c[np.ix_(i, i)], c[np.ix_(i, o)]).T
         s = 30.0 / (m.sp_[j] + 30.0)
-        slope = own + s * (slope_g - own)
-        ys += post[:, [j]] * (m.means_[j, o] + (xs - m.means_[j, i]) @ slope.T)
+        mine = m.means_[j, o] + (xs - m.means_[j, i]) @ own.T
+        ys += post[:, [j]] * ((1.0 - s) * mine + s * line)
     want = X[:, : fc.spec.n_flow] + fc.scaler.inverse_y(ys)
     got = fc.predict(X).reshape(len(X), -1)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-8)

@@ -226,7 +226,7 @@ def test_the_forecaster_is_named_for_what_it_is():
     label = model_label(example_result(settings=mixed))
     assert "paper" not in label and "block covariance, GMR mean" in label
     assert label.endswith(
-        "GMR mean combined with the linear regression, component slopes shrunk toward the "
+        "GMR mean combined with the linear regression, component regressions shrunk toward the "
         "linear one (30 pairs), Student t density, with the regressions' uncertainty, "
         "novelty 0.001"
     )

@@ -288,11 +288,16 @@ def test_parameter_uncertainty_is_the_least_squares_prediction_interval():
         np.testing.assert_allclose(cdf, [[norm.cdf(0.7 / np.sqrt(want))]], rtol=1e-9)
 
 
-def _with_slopes(model, slope, strength):
+def _with_slopes(model, slope, strength, intercept=None):
     """The mixture whose components have the shrunk slopes B_j + s_j (B0 - B_j) built into
-    their joint covariances (same input marginals and residual covariances), for gmr."""
-    covs = model.covariances_.copy()
+    their joint covariances (same input marginals and residual covariances), and with an
+    intercept c0 their output means moved to mu^O + s_j (c0 + B0 mu^I - mu^O), for gmr."""
+    covs, means = model.covariances_.copy(), model.means_.copy()
     for j, sp in enumerate(model.sp_):
+        if intercept is not None:
+            s = strength / (sp + strength)
+            line = intercept + slope @ means[j, IN]
+            means[j, OUT] += s * (line - means[j, OUT])
         c_ii, c_oi = covs[j][np.ix_(IN, IN)], covs[j][np.ix_(OUT, IN)]
         b = np.linalg.solve(c_ii, c_oi.T).T
         resid = covs[j][np.ix_(OUT, OUT)] - b @ c_oi.T
@@ -302,19 +307,24 @@ def _with_slopes(model, slope, strength):
         covs[j][np.ix_(IN, OUT)] = (b @ c_ii).T
         covs[j][np.ix_(OUT, OUT)] = resid + b @ c_ii @ b.T
     w = model.weights_
-    return GMM(model.n_components, priors=w / w.sum(), means=model.means_, covariances=covs)
+    return GMM(model.n_components, priors=w / w.sum(), means=means, covariances=covs)
 
 
+@pytest.mark.parametrize("with_intercept", [False, True])
 @pytest.mark.parametrize("strength", [0.0, 40.0, 1e9])
-def test_a_slope_prior_equals_gmr_of_the_mixture_with_the_shrunk_slopes(model, strength):
-    # Shrinking every component's slope toward B0 must be Gaussian mixture regression of the
-    # mixture whose joint covariances carry those slopes: the same means, component
+def test_a_slope_prior_equals_gmr_of_the_mixture_with_the_shrunk_slopes(
+    model, strength, with_intercept
+):
+    # Shrinking every component's slope (and with an intercept its level) toward the line
+    # c0 + B0 x must be Gaussian mixture regression of the mixture whose joint covariances
+    # carry those slopes and whose output means those levels: the same means, component
     # probabilities and conditional covariances, hence densities and CDFs.
     from flowahead.mixture import SlopePrior
 
     slope = np.random.default_rng(5).normal(size=(len(OUT), len(IN)))
-    prior = SlopePrior(slope, strength)
-    ref = _with_slopes(model, slope, strength)
+    c0 = np.random.default_rng(7).normal(size=len(OUT)) * 2 if with_intercept else None
+    prior = SlopePrior(slope, strength, c0)
+    ref = _with_slopes(model, slope, strength, c0)
     X = _queries(12)
     Y = np.random.default_rng(6).normal(size=(12, len(OUT))) * 3
     np.testing.assert_allclose(
@@ -347,3 +357,5 @@ def test_a_slope_prior_of_the_wrong_shape_is_refused(model):
         model.predict(_queries(2), IN, OUT, slope_prior=SlopePrior(np.zeros((3, 2)), 1.0))
     with pytest.raises(InvalidParameterError, match="strength"):
         SlopePrior(np.zeros((2, 3)), -1.0)
+    with pytest.raises(DataError, match=r"intercept must be finite with shape \(2,\)"):
+        SlopePrior(np.zeros((2, 3)), 1.0, np.zeros(3))

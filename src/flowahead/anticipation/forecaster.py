@@ -70,6 +70,19 @@ on their recordings): mean reduction 0.6125 (own slopes) -> 0.6260 / 0.6289 / 0.
 and coverage within 0.05 nats and 0.01; the learnt share w falls to 0-0.1. World 10 at
 0.1 s still trails the batch mixture (0.470 against 0.491).
 
+And the level, in the mean forecast. A component made of a pair or two still predicts that
+pair's outcome, its output mean mu_j^O, wherever its input centre makes it the most
+probable: on judged world 106 at 0.1 s (the simulator's trajectories of d48a040) one with
+2 pairs took over 2 s of straight driving and forecast 11 px of flow where 2.7 came, and
+the held-out reduction fell to 0.13 (ridge 0.41). The mean forecast therefore shrinks the
+whole local regression with the same share: (1 - s_j) (mu_j^O + B_j (x - mu_j^I)) +
+s_j (c_g + B_g x), c_g + B_g x the global regression line (SlopePrior's intercept). The
+predictive density keeps each component's own level: its covariance was fitted around it,
+and moving the level without widening it makes the density overconfident where the line
+is wrong (on a toy with jolted outcomes the held-out log-likelihood fell by 0.13 nats per
+frame). Measured first offline on the stored models of the six tuning cells (the mean
+alone): mean reduction 0.626 -> 0.650, world 10 at 0.1 s 0.456 -> 0.567.
+
 The tails and the width of the predictive density (``calibrate_density``). Every
 component, the global one included, is a Student t with the component's covariance,
 with degrees of freedom and a factor on its standard deviations chosen online by the log
@@ -198,13 +211,19 @@ class MixturePrediction:
             return None
         return g.conditional(xs, idx, self.spec.output_idx)
 
-    def _slope_prior(self, idx: np.ndarray) -> SlopePrior | None:
-        """The global component's slope on inputs ``idx`` with the weight ``slope_prior``,
-        which every component's regression is shrunk toward; None without either."""
+    def _slope_prior(self, idx: np.ndarray, level: bool = False) -> SlopePrior | None:
+        """The global component's regression slope on inputs ``idx`` (with ``level``, its
+        whole line: slope and intercept) with the weight ``slope_prior``, which every
+        component's regression is shrunk toward; None without either.
+
+        The mean forecast shrinks the levels too; the predictive density does not: each
+        component's covariance was fitted around its own level, and moving the level
+        without widening it makes the density overconfident where the line is wrong."""
         g = self.global_
         if self.slope_prior <= 0 or g is None or g.n_samples_seen_ < 2:
             return None
-        return SlopePrior(g.slope(idx, self.spec.output_idx), self.slope_prior)
+        intercept, slope = g.line(idx, self.spec.output_idx)
+        return SlopePrior(slope, self.slope_prior, intercept if level else None)
 
     def _model_predict(self, xs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         return self.model_.predict(
@@ -213,7 +232,7 @@ class MixturePrediction:
             self.spec.output_idx,
             mode=self.mode,
             mass_threshold=self.mass_threshold,
-            slope_prior=self._slope_prior(idx),
+            slope_prior=self._slope_prior(idx, level=True),
         )
 
     def _model_predictive(

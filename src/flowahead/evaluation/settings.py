@@ -108,8 +108,9 @@ class ModelSettings:
     outcomes not yet learnt (anticipation.predictive_calibration).
     ``parameter_uncertainty``: each component's predictive covariance includes the
     uncertainty of its local regression (mixture.IncrementalGMM.predictive).
-    ``slope_prior``: each component's regression slope is shrunk toward the global
-    component's with the weight of this many pairs (mixture.SlopePrior; 0: none).
+    ``slope_prior``: each component's regression is shrunk toward the global
+    component's with the weight of this many pairs (mixture.SlopePrior; 0: none): its
+    slope everywhere, and in the mean forecast its level too.
 
     :meth:`preset` gives the named configurations: "default" (flowahead's: full covariance,
     regression mean) and "paper" (Ribes et al.: block covariance, MAP of the most probable

@@ -50,21 +50,27 @@ NEGLIGIBLE_POSTERIOR = 1e-12
 
 @dataclass(frozen=True)
 class SlopePrior:
-    """A common regression slope that every component's own slope is shrunk toward.
+    """A common linear regression that every component's own regression is shrunk toward.
 
     Component j's slope B_j, fitted on its accumulated posterior sp_j, becomes
     B_j + s_j (B0 - B_j) with s_j = strength / (sp_j + strength): the posterior mean of a
     slope whose prior is B0 with the weight of ``strength`` pairs. A young component
     (a few pairs in tens of input dimensions) regresses like B0 around its own centre, an
-    old one keeps its own slope. The component's centre, its probability given x and its
-    conditional covariance are unchanged.
+    old one keeps its own slope. With an ``intercept`` c0 the prior is the whole line
+    y = c0 + B0 x, and the component's level is shrunk with the same share: its output
+    mean mu_j^O moves to mu_j^O + s_j (c0 + B0 mu_j^I - mu_j^O), so that its prediction is
+    (1 - s_j) (mu_j^O + B_j (x - mu_j^I)) + s_j (c0 + B0 x). A component made of a pair or
+    two then predicts mostly the line, not that pair's outcome. The component's centre in
+    x, its probability given x and its conditional covariance are unchanged.
 
     Parameters
     ----------
     slope : ndarray (len(output_idx), len(input_idx))
         B0, e.g. the slope of one linear regression over all the data.
     strength : float
-        Its weight, in pairs (0: the components' own slopes).
+        Its weight, in pairs (0: the components' own regressions).
+    intercept : ndarray (len(output_idx),), optional
+        c0, that regression's intercept (None: the slopes alone are shrunk).
 
     Examples
     --------
@@ -75,6 +81,7 @@ class SlopePrior:
 
     slope: np.ndarray
     strength: float
+    intercept: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         slope = np.asarray(self.slope, dtype=np.float64)
@@ -84,6 +91,13 @@ class SlopePrior:
             raise InvalidParameterError(
                 f"strength must be finite and at least 0, got {self.strength}"
             )
+        if self.intercept is not None:
+            c0 = np.asarray(self.intercept, dtype=np.float64)
+            if c0.shape != (slope.shape[0],) or not np.isfinite(c0).all():
+                raise DataError(
+                    f"intercept must be finite with shape ({slope.shape[0]},), got {c0.shape}"
+                )
+            object.__setattr__(self, "intercept", c0)
         object.__setattr__(self, "slope", slope)
         object.__setattr__(self, "strength", float(self.strength))
 
@@ -191,6 +205,17 @@ def _in_chunks(store: ComponentStore, rows: np.ndarray, fn: Callable[[np.ndarray
         return fn(rows)
     parts = [fn(rows[start : start + step]) for start in range(0, rows.size, step)]
     return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+
+
+def _levels(
+    mean_in: np.ndarray, mean_out: np.ndarray, sp: np.ndarray, prior: SlopePrior | None
+) -> np.ndarray:
+    """Components' output means (m, dy), with a prior intercept shrunk toward the prior's
+    line at their input means (m, dx): mu^O + s_j (c0 + B0 mu^I - mu^O); ``sp`` (m,)."""
+    if prior is None or prior.strength == 0.0 or prior.intercept is None:
+        return mean_out
+    line = prior.intercept + mean_in @ prior.slope.T
+    return mean_out + prior.shares(sp)[:, None] * (line - mean_out)
 
 
 def _shrunk(own: Any, err: np.ndarray, sp: np.ndarray, prior: SlopePrior | None) -> Any:
@@ -381,21 +406,29 @@ class ConditionerCache:
         return (bound > cut[:, None]).any(axis=0)
 
     def _conditional_means(
-        self, err, chosen, cond: Arrays, out_idx: np.ndarray, prior: SlopePrior | None
+        self,
+        err,
+        chosen,
+        cond: Arrays,
+        in_idx: np.ndarray,
+        out_idx: np.ndarray,
+        prior: SlopePrior | None,
     ) -> np.ndarray:
         """mu^O + B (x - mu^I) for each chosen component and row, (m, n, dy); with a slope
-        prior, B_j + s_j (B0 - B_j) for B_j."""
+        prior, B_j + s_j (B0 - B_j) for B_j (and, with its intercept, the shrunk level
+        ``_levels`` for mu^O)."""
         store = self.store
         pick = slice(None) if chosen.size == store.k else chosen
-        mu_out = store.mean[: store.k][pick][:, out_idx]
+        mean = store.mean[: store.k][pick]
+        sp = store.sp[: store.k][pick]
+        mu_out = _levels(mean[:, in_idx], mean[:, out_idx], sp, prior)
         if cond["gain"] is None:
             if prior is None or prior.strength == 0.0:  # no slope at all: the output means
                 return np.broadcast_to(mu_out[:, None, :], (*err.shape[:2], mu_out.shape[1]))
             own = np.zeros((*err.shape[:2], mu_out.shape[1]))
         else:
             own = np.matmul(err, np.swapaxes(cond["gain"][pick], 1, 2))
-        sp = store.sp[: store.k][pick][:, None, None]
-        return mu_out[:, None, :] + _shrunk(own, err, sp, prior)
+        return mu_out[:, None, :] + _shrunk(own, err, sp[:, None, None], prior)
 
     def _setup(self, X: Any, input_idx: Any, output_idx: Any, mass_threshold, prior=None):
         in_idx, out_idx = self._indices(input_idx, output_idx)
@@ -442,10 +475,11 @@ class ConditionerCache:
                 comp, e = chosen[best], err[best, n]
                 gain = cond["gain"]
                 own = 0.0 if gain is None else np.einsum("nyd,nd->ny", gain[comp], e)
-                sp = self.store.sp[comp][:, None]
-                out[part] = self.store.mean[comp][:, out_idx] + _shrunk(own, e, sp, slope_prior)
+                sp, mean = self.store.sp[comp], self.store.mean[comp]
+                level = _levels(mean[:, in_idx], mean[:, out_idx], sp, slope_prior)
+                out[part] = level + _shrunk(own, e, sp[:, None], slope_prior)
             else:
-                means = self._conditional_means(err, chosen, cond, out_idx, slope_prior)
+                means = self._conditional_means(err, chosen, cond, in_idx, out_idx, slope_prior)
                 out[part] = np.einsum("nk,knd->nd", normalise_log(log_h)[0], means)
         return out[0] if np.ndim(X) == 1 else out
 
@@ -479,7 +513,7 @@ class ConditionerCache:
         _, err, log_h, d2 = next(
             self._responsibilities(rows, in_idx, chosen, marginal, out_idx.size)
         )
-        means = self._conditional_means(err, chosen, cond, out_idx, slope_prior)
+        means = self._conditional_means(err, chosen, cond, in_idx, out_idx, slope_prior)
         factor = self._variance_factor(d2, chosen, parameter_uncertainty)[0]
         covs = cond["cov_out"][chosen] * (spread**2 * factor)[:, None, None]
         return normalise_log(log_h[0])[0], means[:, 0], covs
@@ -525,7 +559,7 @@ class ConditionerCache:
             prec_out, logdet_out = cond["prec_out"][pick], cond["logdet_out"][pick]
             num, den = np.empty((spreads.size, rows.shape[0])), np.empty(rows.shape[0])
             for part, err, log_h, d2 in self._responsibilities(rows, in_idx, comps, marginal, dy):
-                means = self._conditional_means(err, comps, cond, out_idx, slope_prior)
+                means = self._conditional_means(err, comps, cond, in_idx, out_idx, slope_prior)
                 resid = targets[None, part, :] - means
                 c = self._variance_factor(d2, comps, parameter_uncertainty)  # S_j(x) = c S_j
                 q = np.einsum("knd,knd->nk", resid, np.matmul(resid, prec_out)) / c
@@ -597,7 +631,9 @@ class ConditionerCache:
             h = normalise_log(log_h)[0]  # (n, m); a row with no finite density is NaN
             negligible = h <= NEGLIGIBLE_POSTERIOR * h.max(axis=1, keepdims=True)
             keep = np.flatnonzero(~negligible.all(axis=0))  # NaN rows keep all: stay NaN
-            means = self._conditional_means(err[keep], chosen[keep], cond, out_idx, slope_prior)
+            means = self._conditional_means(
+                err[keep], chosen[keep], cond, in_idx, out_idx, slope_prior
+            )
             c = self._variance_factor(d2[:, keep], chosen[keep], parameter_uncertainty)
             z = (targets[None, part, :] - means) / (sd[keep, None, :] * np.sqrt(c.T)[:, :, None])
             u = student_cdf_pairs(z, spreads, dofs)  # (p, m, n, dy)

@@ -70,6 +70,18 @@ class RunningGaussian:
         cov = self.covariance_
         return np.linalg.solve(cov[np.ix_(i, i)], cov[np.ix_(i, o)]).T
 
+    def line(self, input_idx: Any, output_idx: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The regression line of the outputs on the inputs, y = c0 + B x: (c0 (dy,), B).
+
+        >>> g = RunningGaussian(2).partial_fit([[0.0, 1.0], [1.0, 3.0], [2.0, 5.0]])
+        >>> c0, b = g.line([0], [1])
+        >>> round(float(c0[0]), 3), round(float(b[0, 0]), 3)
+        (1.0, 2.0)
+        """
+        i, o = np.asarray(input_idx), np.asarray(output_idx)
+        b = self.slope(i, o)
+        return self.mean_[o] - b @ self.mean_[i], b
+
     def conditional(
         self, X: np.ndarray, input_idx: Any, output_idx: Any
     ) -> tuple[np.ndarray, np.ndarray]:
