@@ -114,20 +114,26 @@ def _aepe(model, x, y):
 def test_on_a_linear_law_the_combined_mean_is_as_good_as_ridge():
     """Many small components on a noisy linear law: each local regression, fitted from its
     own share of the samples, is noisier than one regression over all of them (the cells of
-    the unseen-world sweep where ridge beat the mixture far ahead)."""
+    the unseen-world sweep where ridge beat the mixture far ahead). With the components'
+    own regressions (slope_prior 0) the combination takes the linear regression's side and
+    matches ridge; with each regression shrunk toward the global one (the default) the
+    mixture matches ridge by itself, and the combination has nothing left to add."""
     coef = np.random.default_rng(0).normal(size=(6, 4))
     x, y = _stream(4000, lambda x: x @ coef * 0.5, seed=1)
     xt, yt = _stream(1500, lambda x: x @ coef * 0.5, seed=2)
-    alone = FlowForecaster(1, **SMALL, combine_linear=False, initial_std_scale=0.3)
-    combined = FlowForecaster(1, **SMALL, initial_std_scale=0.3)
+    own = {"initial_std_scale": 0.3, "slope_prior": 0.0}
+    alone = FlowForecaster(1, **SMALL, combine_linear=False, **own)
+    combined = FlowForecaster(1, **SMALL, **own)
+    shrunk = FlowForecaster(1, **SMALL, initial_std_scale=0.3)
     ridge = RidgeForecaster(1, **SMALL)
-    for m in (alone, combined, ridge):
+    for m in (alone, combined, shrunk, ridge):
         m.partial_fit(x, y)
     assert alone.n_components > 20
     assert combined.combination_.n_scored_ == (len(x) - 1) // COMBINATION_EVERY
     assert combined.combination_.weight_ >= 0.8
-    assert _aepe(combined, xt, yt) <= 1.01 * _aepe(ridge, xt, yt)
-    assert _aepe(combined, xt, yt) < _aepe(alone, xt, yt)
+    best = _aepe(ridge, xt, yt)
+    assert _aepe(combined, xt, yt) <= 1.01 * best < 0.7 * _aepe(alone, xt, yt)
+    assert _aepe(shrunk, xt, yt) <= 1.01 * best
 
 
 def test_on_a_nonlinear_law_the_mixture_keeps_its_say():
