@@ -80,8 +80,10 @@ s_j (c_g + B_g x), c_g + B_g x the global regression line (SlopePrior's intercep
 predictive density keeps each component's own level: its covariance was fitted around it,
 and moving the level without widening it makes the density overconfident where the line
 is wrong (on a toy with jolted outcomes the held-out log-likelihood fell by 0.13 nats per
-frame). Measured first offline on the stored models of the six tuning cells (the mean
-alone): mean reduction 0.626 -> 0.650, world 10 at 0.1 s 0.456 -> 0.567.
+frame). Re-learnt on the six tuning cells (benchmarks/relearn_mean.py): mean reduction
+0.629 -> 0.650, world 10 at 0.1 s 0.470 -> 0.567, the 0.4 s cells -0.012 to +0.006, the
+density unchanged. Judged on the 20 unseen worlds at 0.1 s (README): 0.586 -> 0.619,
+higher in 18 of 20.
 
 The tails and the width of the predictive density (``calibrate_density``). Every
 component, the global one included, is a Student t with the component's covariance,
