@@ -10,7 +10,7 @@ from flowahead.sim import RobotEnv, SimConfig
 from flowahead.sim.env import RANGE_HEIGHTS, parse_action
 from flowahead.sim.model import TABLE_TOP, WALKER_HALF
 from flowahead.sim.robot import FRONT_BUMPER_X, REAR_BUMPER_X
-from flowahead.sim.world import TABLE_HEIGHTS, Piece, RoomLayout
+from flowahead.sim.world import TABLE_HEIGHTS, Piece, RoomLayout, _walls
 
 FORWARD, BACKWARD, LEFT = (ACTION_NAMES.index(n) for n in ("forward", "backward", "left"))
 
@@ -162,7 +162,7 @@ def test_ranges_see_the_top_of_a_table_the_robot_would_pass_under(monkeypatch, h
     between the legs (world 119's driver wedged its mast under one for five minutes)."""
     half = (0.6, 0.45)
     table = Piece("table", (0.0, 0.0), half, float(height), 0.0)
-    room = RoomLayout(0, 8.0, 6.0, 2.5, [*_outer_walls(8.0, 6.0), table])
+    room = RoomLayout(0, 8.0, 6.0, 2.5, [*_walls(8.0, 6.0, 2.5), table])  # walls and the table
     monkeypatch.setattr("flowahead.sim.env.generate_room", lambda seed: room)
     env = RobotEnv(SimConfig(world_seed=0, render=False))
     gap = 0.8
@@ -172,13 +172,3 @@ def test_ranges_see_the_top_of_a_table_the_robot_would_pass_under(monkeypatch, h
     low = tuple(h for h in RANGE_HEIGHTS if h < height - 2 * TABLE_TOP)  # bumper, mast
     assert low and env.ranges(ahead, heights=low)[0] > 2 * half[0] + gap  # through the legs
     env.close()
-
-
-def _outer_walls(width: float, depth: float) -> list[Piece]:
-    t, hx, hy = 0.1, width / 2, depth / 2
-    return [
-        Piece("wall", (0.0, hy + t), (hx + 2 * t, t), 2.5),
-        Piece("wall", (0.0, -hy - t), (hx + 2 * t, t), 2.5),
-        Piece("wall", (hx + t, 0.0), (t, hy), 2.5),
-        Piece("wall", (-hx - t, 0.0), (t, hy), 2.5),
-    ]

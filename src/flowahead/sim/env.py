@@ -25,6 +25,7 @@ from flowahead.sim.robot import COLLISION_GROUP, CameraMount
 from flowahead.sim.world import TABLE_HEIGHTS, RoomLayout, generate_room
 
 MAX_LINEAR = 1.0  # m/s, bounds of the continuous action space
+MAX_ANGULAR = 2.0  # rad/s
 #: Heights (m) of the range rays: the bumper, the mast, and table tops, which the chassis
 #: passes under but the mast hits. A top spans [h - 2 TABLE_TOP, h] for a table height h
 #: in TABLE_HEIGHTS; rays TABLE_TOP apart along the tops' centres put one at least
@@ -33,7 +34,6 @@ RANGE_HEIGHTS = (0.1, 0.55) + tuple(
     round(float(h), 4)
     for h in np.arange(TABLE_HEIGHTS[0] - TABLE_TOP, TABLE_HEIGHTS[1] - TABLE_TOP + 1e-9, TABLE_TOP)
 )
-MAX_ANGULAR = 2.0  # rad/s
 
 
 def parse_action(action: Any) -> tuple[int, np.ndarray]:
