@@ -25,11 +25,6 @@ def test_synthetic_delay_is_recovered():
     assert [c["delay_frames"] for c in est.curve()] == list(range(8))
 
 
-def test_simulated_delay_within_one_frame(sim_run):
-    est = estimate_delay(sim_run, range(0, 10), progress=False)
-    assert abs(est.best_frames - est.true_frames) <= 1.0, est.log_likelihood
-
-
 def test_bad_input(synth):
     with pytest.raises(ValueError, match="non-negative"):
         estimate_delay(synth, [-1, 2], progress=False)
@@ -94,7 +89,8 @@ def test_non_integer_delay_is_within_one_frame_and_the_paper_curve_is_drawn_besi
     """World 3 at 0.3 s = 4.5 frames (fixture): the estimate is 4 or 5 and both curves
     cover the same candidates."""
     est = estimate_delay(sim_run, progress=False)
-    assert abs(est.best_frames - 4.5) <= 1.0
+    assert est.true_frames == pytest.approx(4.5)
+    assert abs(est.best_frames - est.true_frames) <= 1.0, est.log_likelihood
     assert est.paper_log_likelihood is not None
     assert est.paper_log_likelihood.shape == est.log_likelihood.shape
     assert est.to_metrics()["curve"][0]["log_likelihood"] == est.paper_log_likelihood[0]

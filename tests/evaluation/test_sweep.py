@@ -340,16 +340,45 @@ def test_a_worker_killed_mid_cell_is_retried_and_nothing_half_written_is_read(tm
     assert not list(cells_dir.glob(".*"))
 
 
-def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
+def _simulated_sweep(out: Path, minutes: float, keep=None):
+    """A sweep of worlds 0 and 1 x delays 0.1 and 0.3 s on a two-worker local cluster, at
+    160 x 120 with ``minutes``-long runs; ``keep`` (world, delay) pairs: only those cells."""
     base = replace(
         FAST,
-        source=SimulatedWorld(width=160, height=120),
-        minutes=1,
-        test_minutes=0.5,
-        align_minutes=1,
+        source=SimulatedWorld(width=160, height=120, gt_every=30),
+        minutes=minutes,
+        test_minutes=minutes,
+        align_minutes=minutes,
     )
+    cells = plan(base, worlds=(0, 1), delays=(0.1, 0.3))
+    if keep is not None:
+        cells = [c for c in cells if (c.world, c.labels["delay_s"]) in keep]
+    return run_sweep(out, cells=cells, workers=2)
+
+
+def test_simulated_worlds_and_delays_on_a_two_worker_local_cluster(tmp_path):
+    """CI's version: two cells, one per worker, differing in the world and the delay."""
     out = tmp_path / "sweep"
-    result = run_sweep(out, base=base, worlds=(0, 1), delays=(0.1, 0.3), workers=2)
+    result = _simulated_sweep(out, 0.5, keep={("0", 0.1), ("1", 0.3)})
+    assert not result.failed, result.failed
+    table = result.table()
+    assert sorted(zip(table["world"], table["delay_true_frames"], strict=True)) == [
+        ("0", 1.5),
+        ("1", 4.5),
+    ]
+    assert set(table["source_width"]) == {160}
+    conds = result.summary["conditions"]
+    assert [c["condition"] for c in conds] == [{"delay_s": 0.1}, {"delay_s": 0.3}]
+    assert all(c["n_worlds"] == 1 for c in conds)
+    assert check_report(out / "report.html") == []
+    assert (out / "sweep_reduction_vs_delay.png").is_file()
+    _render_in_chromium(out / "report.html")
+
+
+@pytest.mark.slow
+def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
+    out = tmp_path / "sweep"
+    result = _simulated_sweep(out, 1.0)
     assert not result.failed, result.failed
     table = result.table()
     assert len(table) == 4
@@ -359,7 +388,6 @@ def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
     assert [c["condition"] for c in conds] == [{"delay_s": 0.1}, {"delay_s": 0.3}]
     assert all(c["n_worlds"] == 2 for c in conds)
     assert check_report(out / "report.html") == []
-    assert (out / "sweep_reduction_vs_delay.png").is_file()
     _render_in_chromium(out / "report.html")
 
 

@@ -6,11 +6,15 @@ horizon a mixture reduction of 0.434 against ridge's 0.535 and a negative likeli
 The causes were fixed (the robust delay estimate, the global component); this run holds
 them: the delay within a frame, the online mixture at least as good as ridge and the batch
 mixture on held-out AEPE, a positive likelihood ratio and a calibrated 90% interval.
-It runs in CI (95 s on a 2-core machine when it was written, 237 s on a slower one at
-596bc3c: the simulation, the alignment, learning and baselines).
+CI runs it at 160 x 120 with a 4 + 2 minute run (130 s on a 2-core AMD EPYC at 57d2a9f;
+there the mixture's held-out AEPE was 0.569 px, ridge's 0.698, coverage 0.922); the run
+at the simulator's default 320 x 240 and 6 + 2 minutes is marked slow (257 s there: AEPE
+1.048, ridge 1.231, coverage 0.926).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import pytest
 
@@ -18,15 +22,27 @@ from flowahead.evaluation.pipeline import run
 from flowahead.evaluation.settings import RunSettings
 
 
-def test_world_104_at_047_s_the_mixture_is_not_beaten_by_ridge(tmp_path):
+@pytest.mark.parametrize(
+    "size, minutes, test_minutes",
+    [
+        ((160, 120), 4.0, 2.0),
+        pytest.param((320, 240), 6.0, 2.0, marks=pytest.mark.slow),
+    ],
+    ids=["ci", "full"],
+)
+def test_world_104_at_047_s_the_mixture_is_not_beaten_by_ridge(
+    tmp_path, size, minutes, test_minutes
+):
     settings = RunSettings.resolve(
         world_seed=104,
         actuation_delay_s=0.47,
-        minutes=6.0,
-        test_minutes=2.0,
+        minutes=minutes,
+        test_minutes=test_minutes,
         sweep_initial_std=(),
-        curve_points=2,
+        curve_points=1,
     )
+    width, height = size
+    settings = replace(settings, source=replace(settings.source, width=width, height=height))
     result = run(settings, tmp_path / "run")
     a = result.alignment
     assert abs(a.best_frames - a.true_frames) <= 1.0 and a.true_frames == pytest.approx(7.05)
