@@ -357,7 +357,7 @@ def _simulated_sweep(out: Path, minutes: float, keep=None):
 
 
 def test_simulated_worlds_and_delays_on_a_two_worker_local_cluster(tmp_path):
-    """CI's version: two cells, one per worker, differing in the world and the delay."""
+    """CI's version: two cells on the two workers, differing in the world and the delay."""
     out = tmp_path / "sweep"
     result = _simulated_sweep(out, 0.5, keep={("0", 0.1), ("1", 0.3)})
     assert not result.failed, result.failed
@@ -388,6 +388,7 @@ def test_simulated_worlds_by_delays_on_a_two_worker_local_cluster(tmp_path):
     assert [c["condition"] for c in conds] == [{"delay_s": 0.1}, {"delay_s": 0.3}]
     assert all(c["n_worlds"] == 2 for c in conds)
     assert check_report(out / "report.html") == []
+    assert (out / "sweep_reduction_vs_delay.png").is_file()
     _render_in_chromium(out / "report.html")
 
 

@@ -9,8 +9,8 @@ mixture on held-out AEPE, a positive likelihood ratio and a calibrated 90% inter
 CI runs it at 160 x 120 with a 4 + 2 minute run (130 s alone on a 2-core AMD EPYC at
 57d2a9f, 110 s in the fresh-clone suite at 25d86f0; the mixture's held-out AEPE was
 0.569 px, ridge's 0.698, the batch GMM's 0.916, coverage 0.922); the run
-at the simulator's default 320 x 240 and 6 + 2 minutes is marked slow (257 s there: AEPE
-1.048, ridge 1.231, coverage 0.926).
+at the simulator's default 320 x 240 and 6 + 2 minutes is marked slow (177 s alone under
+pytest at 6029278; AEPE 1.048, ridge 1.231, coverage 0.926 in a run of the same settings).
 """
 
 from __future__ import annotations
