@@ -196,14 +196,17 @@ def bench_speed(repeats: int) -> dict[str, Any]:
 
 
 def bench_grid_and_truth(repeats: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    """ms to sample a 320x240 field on the 5x4 grid, and to compute ground-truth flow."""
+    """ms to sample a 320x240 field on the 5x4 grid (10% of its pixels unknown, and
+    ``median_all_known``: none, as from DIS or Farneback), and to compute ground-truth flow."""
     rng = np.random.default_rng(1)
-    flow = rng.normal(size=(240, 320, 2)).astype(np.float32)
+    dense = rng.normal(size=(240, 320, 2)).astype(np.float32)
+    flow = dense.copy()
     flow[rng.random((240, 320)) < 0.1] = np.nan
     grid = {
         reducer: round(_median_ms(lambda r=reducer: sample_grid(flow, 4, 5, reducer=r), repeats), 4)
         for reducer in ("median", "mean", "point")
     }
+    grid["median_all_known"] = round(_median_ms(lambda: sample_grid(dense, 4, 5), repeats), 4)
     K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
     depth = rng.uniform(1, 5, (240, 320)).astype(np.float32)
     pose1 = np.eye(4)

@@ -49,12 +49,14 @@ def _check_run(out):
 
 def test_quick_demo_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
-    # a half-minute guard section (--quick's is 1 minute): the same code, half the driving
-    quick = ["demo", "--quick", "--guard-minutes", "0.5", "--out", str(out)]
+    # One learning minute (--quick's are 2) and a half-minute guard section (--quick's is 1
+    # minute): the same code, less driving.
+    quick = ["demo", "--quick", "--minutes", "1", "--guard-minutes", "0.5", "--out", str(out)]
     assert main(quick) == 0
     printed = capsys.readouterr().out
     assert "the paper vs this run" in printed and "report:" in printed
     first = _check_run(out)
+    assert (first["run"]["minutes"], first["run"]["test_minutes"]) == (1.0, 1.0)
     # The guard section: the run's own world and horizon driven without and with the guard
     guard = json.loads((out / "guard.json").read_text())
     runs = [(r["world_seed"], r["guard"], r["minutes"], r["frames"]) for r in guard["runs"]]

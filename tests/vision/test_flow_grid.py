@@ -116,16 +116,17 @@ def test_sample_grid_takes_a_grid_or_rows_and_cols():
     cw=st.integers(1, 12),
     nan_share=st.sampled_from([0.0, 0.3, 0.9]),
     min_valid=st.sampled_from([0.0, 0.25, 0.5]),
+    inf_share=st.sampled_from([0.0, 0.05]),
     seed=st.integers(0, 1000),
 )
 def test_equal_cells_reduce_at_once_like_nanmedian_and_nanmean(
-    rows, cols, ch, cw, nan_share, min_valid, seed
+    rows, cols, ch, cw, nan_share, min_valid, inf_share, seed
 ):
     # Image sizes divisible by the grid take the all-cells-at-once path.
     rng = np.random.default_rng(seed)
     flow = rng.normal(size=(rows * ch, cols * cw, 2)).astype(np.float32)
     flow[rng.random(flow.shape[:2]) < nan_share] = np.nan
-    flow[rng.random(flow.shape[:2]) < 0.05, 1] = np.inf  # one component unknown
+    flow[rng.random(flow.shape[:2]) < inf_share, 1] = np.inf  # one component unknown
     for reducer, ref in (("median", np.nanmedian), ("mean", np.nanmean)):
         out = sample_grid(flow, rows, cols, reducer=reducer, min_valid=min_valid)
         for i in range(rows):

@@ -111,12 +111,22 @@ def _reduce(cells: np.ndarray, n_valid: np.ndarray, reducer: str) -> np.ndarray:
     valid counts are ``n_valid`` (...,); shape (..., 2)."""
     if reducer == "mean":
         return np.nansum(cells, axis=-1, dtype=np.float64) / n_valid[..., None]
-    # Sorting puts NaN last: the median sits among the first n_valid values.
-    ordered = np.sort(cells, axis=-1)
-    lo = np.broadcast_to(((n_valid - 1) // 2)[..., None, None], ordered.shape[:-1] + (1,))
-    hi = np.broadcast_to((n_valid // 2)[..., None, None], ordered.shape[:-1] + (1,))
-    pick = np.take_along_axis(ordered, lo, -1) + np.take_along_axis(ordered, hi, -1)
-    return 0.5 * pick[..., 0]
+    # NumPy orders NaN after every number, so the median of a cell's n valid values sits at
+    # positions (n - 1) // 2 and n // 2 of its ordered row. A partial sort (introselect) at
+    # n // 2 puts that value in place and the smaller ones before it, whose largest is the
+    # value at (n - 1) // 2 when n is even; all the cells with the same n at once (most
+    # often every cell is fully valid: one call; a fully known 320 x 240 field on the 5 x 4
+    # grid in 1.8 ms instead of 4.8 with a full sort, benchmarks/bench_flow.py).
+    rows = cells.reshape(-1, cells.shape[-1])
+    counts = np.broadcast_to(np.asarray(n_valid)[..., None], cells.shape[:-1]).reshape(-1)
+    out = np.empty(rows.shape[0], dtype=cells.dtype)
+    for n in np.unique(counts):
+        same = counts == n
+        hi = n // 2
+        part = np.partition(rows[same], hi, axis=-1)
+        lo = part[:, hi] if n % 2 else part[:, :hi].max(axis=-1)
+        out[same] = 0.5 * (lo + part[:, hi])
+    return out.reshape(cells.shape[:-1])
 
 
 def _equal_cells(
@@ -126,7 +136,7 @@ def _equal_cells(
     rows, cols = grid
     h, w = valid.shape
     ch, cw = h // rows, w // cols
-    planes = np.where(valid[..., None], flow, np.float32(np.nan))
+    planes = flow if valid.all() else np.where(valid[..., None], flow, np.float32(np.nan))
     # (rows, ch, cols, cw, 2) -> (rows, cols, 2, ch * cw): one row of values per cell.
     cells = planes.reshape(rows, ch, cols, cw, 2).transpose(0, 2, 4, 1, 3)
     cells = cells.reshape(rows, cols, 2, ch * cw)
