@@ -6,7 +6,9 @@ inside the command functions, so ``flowahead --help`` starts in a fraction of a 
 (see tests/cli/test_startup.py).
 
 Errors: a :class:`~flowahead.errors.FlowaheadError` (bad input, named by its message) is
-printed as one line, ``error: ...``, with exit status 2. Any other exception is a bug in
+printed as one line, ``error: ...``, with exit status 2; so is a command line the parser
+refuses (an unknown option, a value of the wrong type, a missing option), with the help
+command to read. Any other exception is a bug in
 flowahead: its traceback is printed, then a line asking to report it, exit status 1.
 An interrupt (Ctrl-C) exits with status 130.
 """
@@ -66,6 +68,16 @@ for _name in COMMAND_MODULES:
     import_module(f"flowahead.commands.{_name}").register(app)
 
 
+def _click_class(name: str) -> type[Exception]:
+    """click's exception class ``name`` among typer.BadParameter's bases: typer has its
+    own copy of click since 0.2x (before, click itself), and BadParameter is public in
+    both."""
+    return next(c for c in typer.BadParameter.__mro__ if c.__name__ == name)
+
+
+#: What the parser raises for a command line it refuses (UsageError derives from it).
+ClickException = _click_class("ClickException")
+
 BUG_MESSAGE = (
     "This is a bug in flowahead {version}; please report it with the traceback above "
     "and the command line you ran."
@@ -78,11 +90,29 @@ def error_line(exc: BaseException) -> str:
     return f"error: {text.splitlines()[0] if text else type(exc).__name__}"
 
 
+def _usage_error_line(exc: Exception) -> str:
+    """The one line a refused command line is reported as, with the help to read."""
+    ctx = getattr(exc, "ctx", None)
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    return f"{error_line(Exception(exc.format_message())).rstrip('.')}{hint}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI; return its exit status (0, 1 bug, 2 bad input, 130)."""
     try:
-        app(args=argv, prog_name="flowahead", standalone_mode=True)
-    except SystemExit as exc:  # typer/click exit normally through SystemExit
+        # Not standalone: click's own reports of a refused command line (usage, a hint and
+        # the message over four lines) come here, to be one line like every other.
+        code = app(args=argv, prog_name="flowahead", standalone_mode=False)
+    except ClickException as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # `flowahead` alone: its help
+            exc.show()
+            return 2
+        print(_usage_error_line(exc), file=sys.stderr)
+        return 2
+    except typer.Abort:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except SystemExit as exc:  # a command that exits through SystemExit
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)
     except FlowaheadError as exc:
@@ -95,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         traceback.print_exc()
         print(BUG_MESSAGE.format(version=__version__), file=sys.stderr)
         return 1
-    return 0
+    return code if isinstance(code, int) else 0  # click.exceptions.Exit returns its code
 
 
 if __name__ == "__main__":

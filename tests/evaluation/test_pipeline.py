@@ -40,6 +40,10 @@ def test_quick_settings_and_explicit_minutes():
     quick = RunSettings.resolve(quick=True)
     assert (quick.minutes, quick.test_minutes, quick.quick) == (2.0, 1.0, True)
     assert RunSettings.resolve(quick=True, minutes=1.5).minutes == 1.5
+    # every value given wins over --quick's, the others stay quick's
+    given = RunSettings.resolve(quick=True, test_minutes=2.5, sweep_initial_std=(), curve_points=2)
+    assert (given.test_minutes, given.sweep_initial_std, given.curve_points) == (2.5, (), 2)
+    assert (given.minutes, given.align_minutes, given.batch_pairs) == (2.0, 2.0, 600)
     assert RunSettings.resolve().minutes == 10.0
 
 

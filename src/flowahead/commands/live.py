@@ -41,13 +41,16 @@ def register(app: typer.Typer) -> None:
         save: Path = typer.Option(None, "--save", help="Also write the stream to FILE.rrd."),
         summary: Path = typer.Option(None, "--summary", help="Write the run's summary as JSON."),
         guard: bool = typer.Option(
-            False, "--guard", help="Stop, then turn away, when the main danger signal alarms."
+            False,
+            "--guard",
+            help="Stop, back along the path just driven, then turn away, when the main danger "
+            "signal alarms.",
         ),
         horizon: int = typer.Option(
             7, "--horizon", help="Forecast horizon T in frames (delay + 1; see `align`)."
         ),
         main: str = typer.Option(
-            "auto", "--main", help="Main anticipator: credit, td, looming or auto."
+            "auto", "--main", help="Main anticipator: credit, td, looming, ttc or auto."
         ),
         linger: float = typer.Option(
             600.0, "--linger", help="Seconds a web viewer keeps serving after the run."

@@ -74,7 +74,8 @@ def run(
     >>> sorted(p.name for p in (folder / "run").glob("*.json"))
     ['metrics.json', 'results.json']
 
-    (``flowahead demo`` is ``run(RunSettings.resolve(...), out, report=True)``.)
+    (``flowahead demo`` is ``run(RunSettings.resolve(...), out)``, then on a simulated world
+    the guard section, then :func:`~flowahead.evaluation.report.build_report`.)
     """
     wall = time.perf_counter()
     out = Path(out)

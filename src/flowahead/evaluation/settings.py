@@ -352,17 +352,16 @@ class RunSettings:
         if preset is not None:
             given["model"] = ModelSettings.preset(preset)
         base = cls(**given)
-        if quick:
-            base = replace(
-                base,
-                quick=True,
-                minutes=2.0,
-                test_minutes=1.0,
-                align_minutes=2.0,
-                sweep_initial_std=(1.0, 0.5, 0.3),
-                curve_points=4,
-                batch_pairs=600,
-            )
+        if quick:  # its lengths and sizes, where no value was given for them
+            short = {
+                "minutes": 2.0,
+                "test_minutes": 1.0,
+                "align_minutes": 2.0,
+                "sweep_initial_std": (1.0, 0.5, 0.3),
+                "curve_points": 4,
+                "batch_pairs": 600,
+            }
+            base = replace(base, quick=True, **{k: v for k, v in short.items() if k not in given})
         if minutes is not None:
             base = replace(base, minutes=float(minutes))
         base.validate()

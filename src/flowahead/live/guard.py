@@ -38,7 +38,8 @@ def away_side(flow: np.ndarray) -> int:
 
 @dataclass
 class Guard:
-    """Stop, then turn away, when the danger alarms while driving forward.
+    """Stop, back along the path just driven, then turn away, when the danger alarms while
+    driving forward.
 
     Parameters
     ----------
