@@ -59,6 +59,7 @@ from flowahead.evaluation.collision_metrics import (
     lead_times,
 )
 from flowahead.evaluation.sweep_stats import bootstrap_ratio
+from flowahead.files import atomic_path
 from flowahead.io.recording import Recording
 from flowahead.sim.robot import FRONT_BUMPER_X, CameraMount
 from flowahead.sim.world import Piece, generate_room
@@ -356,7 +357,8 @@ def main(argv: list[str] | None = None) -> None:
     text = json.dumps(result, indent=1)
     print(text)
     if a.out:
-        a.out.write_text(text + "\n")
+        with atomic_path(a.out) as tmp:  # a run that dies leaves the earlier file whole
+            tmp.write_text(text + "\n")
 
 
 if __name__ == "__main__":

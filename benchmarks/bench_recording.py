@@ -39,6 +39,7 @@ import hdf5plugin  # noqa: E402, F401  (the frames' Blosc filter)
 
 import flowahead  # noqa: E402
 from flowahead.evaluation.flow_extraction import extract_flow  # noqa: E402
+from flowahead.files import atomic_path  # noqa: E402
 from flowahead.io import Recording  # noqa: E402
 
 WORLD, DELAY_S = 104, 0.47
@@ -56,8 +57,8 @@ def simulated(folder: Path, minutes: float) -> Path:
 
 def camera_only(src: Path, dst: Path) -> Path:
     """A copy of ``src`` without depth and camera poses (chunks copied, not decoded)."""
-    if not dst.exists():
-        with h5py.File(src, "r") as a, h5py.File(dst, "w") as b:
+    if not dst.exists():  # written beside, renamed when whole: a kept copy is never torn
+        with atomic_path(dst) as tmp, h5py.File(src, "r") as a, h5py.File(tmp, "w") as b:
             for name in a:
                 if name not in ("depth", "camera_pose", "flow", "flow_gt"):
                     a.copy(a[name], b, name)

@@ -66,6 +66,12 @@ def test_interrupted_writer_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_writer_refused_at_its_start_makes_no_file(tmp_path):
+    with pytest.raises(RecordingError, match="stream 'flow' needs attrs"):
+        RecordingWriter(tmp_path / "run.h5", ATTRS, streams=("flow",))  # no grid given
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_existing_file_survives_failed_rewrite(tmp_path):
     path = tmp_path / "run.h5"
     _write(path)

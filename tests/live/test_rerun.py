@@ -69,6 +69,17 @@ def test_rrd_is_renamed_into_place_only_when_closed(tmp_path):
     assert rrd.exists() and not list(tmp_path.glob(".*tmp*"))
 
 
+def test_a_run_that_fails_leaves_the_earlier_rrd_as_it_was(tmp_path):
+    rrd = tmp_path / "x.rrd"
+    with RerunLog(save=rrd, width=64, height=48) as log:
+        log.event("guard", "the first run")
+    before = rrd.read_bytes()
+    with pytest.raises(KeyboardInterrupt), RerunLog(save=rrd, width=64, height=48) as log:
+        log.event("guard", "a second run, interrupted")
+        raise KeyboardInterrupt
+    assert rrd.read_bytes() == before and not list(tmp_path.glob(".*tmp*"))
+
+
 def test_live_cli_writes_summary_and_rrd(tmp_path, capsys):
     rrd, js = tmp_path / "run.rrd", tmp_path / "summary.json"
     code = main(

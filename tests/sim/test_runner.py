@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from flowahead.cli import main
+from flowahead.errors import RecordingError
 from flowahead.io.actions import ACTION_COMMANDS
 from flowahead.io.recording import Recording
 from flowahead.sim import SimConfig, plot_topdown, simulate, write_video
@@ -163,6 +164,12 @@ def test_topdown_and_video(small_run, tmp_path):
     meta = next(reader)
     assert tuple(meta["size"]) == (64, 48) and meta["fps"] == pytest.approx(15.0)
     assert sum(1 for _ in reader) == 40
+    # no frames: refused in one error, the video already there kept
+    before = mp4.read_bytes()
+    empty = rec.slice(0, 0).with_streams(image=np.zeros((0, 48, 64, 3), np.uint8))
+    with pytest.raises(RecordingError, match="no frames"):
+        write_video(empty, mp4)
+    assert mp4.read_bytes() == before
 
 
 def test_simulate_verb_writes_recording_and_map(tmp_path, capsys):

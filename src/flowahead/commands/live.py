@@ -92,9 +92,13 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"web viewer: {log.url}")
         try:
             result = run_live(settings, log=log)
-        finally:
+        except BaseException:  # a bug or Ctrl-C: no partial .rrd replaces an earlier one
             if log is not None:
-                log.close()
+                log.close(keep=False)
+                log.close_viewer()
+            raise
+        if log is not None:
+            log.close()
         typer.echo(
             f"{result.minutes:.1f} min, {result.bumps} bumps ({result.bumps_per_min:.2f}/min), "
             f"{result.distance_m:.1f} m, guard {'on' if guard else 'off'}: {result.stops} stops, "

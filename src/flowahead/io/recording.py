@@ -449,22 +449,27 @@ class RecordingWriter:
         self._tmp = temp_path(self.path)
         self._attrs = dict(attrs)
         self._names = (*REQUIRED_STREAMS, *streams)
-        self._h5: h5py.File | None = h5py.File(self._tmp, "w")
-        _write_attrs(self._h5, self._attrs)
         attrs_all = {"action_names": list(ACTION_NAMES), **self._attrs}
-        for name in self._names:
-            trailing = _trailing_shape(name, attrs_all)
-            if trailing is None:
+        trailing = {name: _trailing_shape(name, attrs_all) for name in self._names}
+        for name, shape in trailing.items():  # checked before any file is made
+            if shape is None:
                 raise RecordingError(f"RecordingWriter: stream '{name}' needs attrs['grid']")
-            big = name in ("image", "depth")
-            self._h5.create_dataset(
-                name,
-                shape=(0, *trailing),
-                maxshape=(None, *trailing),
-                dtype=_DTYPES[name],
-                chunks=(1, *trailing) if big else (1024, *trailing),
-                **(_frame_compression() if big else {}),
-            )
+        self._h5: h5py.File | None = h5py.File(self._tmp, "w")
+        try:
+            _write_attrs(self._h5, self._attrs)
+            for name, shape in trailing.items():
+                big = name in ("image", "depth")
+                self._h5.create_dataset(
+                    name,
+                    shape=(0, *shape),
+                    maxshape=(None, *shape),
+                    dtype=_DTYPES[name],
+                    chunks=(1, *shape) if big else (1024, *shape),
+                    **(_frame_compression() if big else {}),
+                )
+        except BaseException:  # no half-made temporary file is left behind
+            self.abort()
+            raise
         self._shapes = {name: self._h5[name].shape[1:] for name in self._names}
         self._pending: dict[str, list[np.ndarray]] = {name: [] for name in self._names}
         self._block = 32

@@ -319,16 +319,20 @@ class RerunLog:
             self.rec.log("map/path", rr.LineStrips2D([self._path[::3] + [self._path[-1]]]))
 
     # ------------------------------------------------------------------ end
-    def close(self) -> None:
+    def close(self, *, keep: bool = True) -> None:
         """Flush, close the sinks and rename the .rrd into place (the web viewer stays up
-        until :meth:`close_viewer`)."""
+        until :meth:`close_viewer`). ``keep=False`` (a run that failed or was interrupted)
+        deletes the partial stream instead, leaving any earlier file at the path as it was."""
         if self._closed:
             return
         self._closed = True
         self.rec.flush()
         self.rec.disconnect()
         if self._tmp is not None and self._tmp.exists():
-            self._tmp.replace(self.save_path)
+            if keep:
+                self._tmp.replace(self.save_path)
+            else:
+                self._tmp.unlink()
 
     def close_viewer(self) -> None:
         """Stop the web viewer, if one was started."""
@@ -338,8 +342,8 @@ class RerunLog:
     def __enter__(self) -> RerunLog:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        self.close(keep=exc_type is None)  # an error or Ctrl-C inside: no partial .rrd
         self.close_viewer()
 
 

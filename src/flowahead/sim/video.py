@@ -30,6 +30,8 @@ def write_video(recording: Recording | str | Path, out_mp4: str | Path) -> Path:
     rec = recording if isinstance(recording, Recording) else Recording.load(recording)
     if not rec.has("image"):
         raise RecordingError("recording has no dataset 'image' to make a video of")
+    if rec.n_frames == 0:
+        raise RecordingError("recording has no frames to make a video of")
     out_mp4 = Path(out_mp4)
     size = (int(rec.attrs["width"]), int(rec.attrs["height"]))
     with atomic_path(out_mp4) as tmp:
@@ -51,4 +53,8 @@ def write_video(recording: Recording | str | Path, out_mp4: str | Path) -> Path:
                 writer.send(image)
         finally:
             writer.close()
+        # imageio-ffmpeg does not report how ffmpeg ended: an empty output is no video, and
+        # must not replace one (not bad input: ffmpeg or its environment failed).
+        if not tmp.is_file() or tmp.stat().st_size == 0:
+            raise RuntimeError(f"ffmpeg wrote no video for {out_mp4}")
     return out_mp4
