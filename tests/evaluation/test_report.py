@@ -22,6 +22,7 @@ from flowahead.evaluation.results import (
     FigureData,
     ModelRow,
     Prediction,
+    ResultsError,
     example_result,
     load_run,
     save_run,
@@ -121,6 +122,20 @@ def test_nan_is_saved_as_null_and_round_trips(tmp_path):
     assert result.flow_aepe_vs_ground_truth is None  # NaN saved as null: "not available"
     assert result.source == "synthetic run" and figures.frame_titles == ("a", "b")
     assert arrays["flow_learn"].shape == (600, 4, 5, 2)
+
+
+def test_a_torn_pair_of_results_files_is_refused(tmp_path):
+    # a run that died between writing results.npz and results.json leaves a new .npz
+    # beside the old .json: reading them together would mix two runs
+    synthetic_run(tmp_path)
+    old_json = (tmp_path / "results.json").read_bytes()
+    synthetic_run(tmp_path)
+    assert (
+        "pair_token" not in load_run(tmp_path)[2]
+    )  # a whole pair reads; the token is not an array
+    (tmp_path / "results.json").write_bytes(old_json)
+    with pytest.raises(ResultsError, match="written by different runs"):
+        load_run(tmp_path)
 
 
 def test_paper_table_verdicts_follow_the_numbers():

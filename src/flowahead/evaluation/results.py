@@ -12,6 +12,7 @@ frame titles, top-down maps).
 from __future__ import annotations
 
 import os
+import uuid
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,8 @@ from flowahead.files import load_npz, read_json, save_npz, write_json
 RESULT_VERSION = 1
 RESULTS_JSON = "results.json"
 RESULTS_NPZ = "results.npz"
+#: The key under which results.json and results.npz carry the token that pairs them.
+PAIR_KEY = "pair_token"
 COLLISION_CONTRACT = (
     "n_bumps",
     "recall_at_1s",
@@ -387,10 +390,20 @@ def save_run(
     figures: FigureData,
     arrays: dict[str, np.ndarray],
 ) -> None:
-    """Write results.json (RunResult + FigureData) and results.npz, each atomically."""
+    """Write results.npz, then results.json (RunResult + FigureData), each atomically.
+
+    Both carry one new token, so that a pair torn by a process that died between the two
+    writes (a new .npz beside the old .json) is refused when read, not mixed.
+    """
     out = Path(run_dir)
-    save_npz(out / RESULTS_NPZ, **{k: np.asarray(v) for k, v in arrays.items()})
-    write_json(out / RESULTS_JSON, {"result": result.to_dict(), "figures": figures.to_dict()})
+    token = uuid.uuid4().hex
+    save_npz(
+        out / RESULTS_NPZ, **{k: np.asarray(v) for k, v in arrays.items()}, **{PAIR_KEY: token}
+    )
+    write_json(
+        out / RESULTS_JSON,
+        {"result": result.to_dict(), "figures": figures.to_dict(), PAIR_KEY: token},
+    )
 
 
 def load_run(
@@ -419,5 +432,11 @@ def load_run(
         arrays = load_npz(out / RESULTS_NPZ)
     except (OSError, ValueError) as exc:
         raise ResultsError(f"{out / RESULTS_NPZ}: unreadable ({exc})") from None
+    token = arrays.pop(PAIR_KEY, None)
+    if PAIR_KEY in saved and (token is None or str(token) != saved[PAIR_KEY]):
+        raise ResultsError(
+            f"{out}: {RESULTS_JSON} and {RESULTS_NPZ} were written by different runs "
+            "(one was interrupted); run it again"
+        )
     result = RunResult.from_dict(saved["result"])
     return result, FigureData.from_dict(saved.get("figures", {})), arrays
