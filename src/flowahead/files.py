@@ -25,9 +25,41 @@ def temp_path(path: str | os.PathLike[str]) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}")
 
 
+def check_output_file(path: str | os.PathLike[str]) -> Path:
+    """Refuse, before any work, a file path that cannot be written: an existing folder, a
+    file where one of its folders should be, a folder this process may not write in.
+    Makes nothing.
+
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> check_output_file(folder / "new" / "a.json") == folder / "new" / "a.json"
+    True
+    >>> check_output_file(folder)
+    Traceback (most recent call last):
+    ...
+    flowahead.errors.InvalidParameterError: cannot write ... it is a folder; give a file name
+    """
+    from flowahead.errors import InvalidParameterError
+
+    path = Path(path)
+    if path.is_dir():
+        raise InvalidParameterError(f"cannot write {path}: it is a folder; give a file name")
+    above = path.absolute().parent
+    while not above.exists():  # the nearest folder that exists, to make the others in
+        above = above.parent
+    if not above.is_dir():
+        raise InvalidParameterError(f"cannot write {path}: {above} is a file, not a folder")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise InvalidParameterError(f"cannot write {path}: no permission to write in {above}")
+    return path
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike[str], *, make_folder: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
+
+    ``make_folder=False`` leaves making ``path``'s folder to the writer inside (so that a
+    failure before it writes leaves no empty folder behind).
 
     >>> import tempfile
     >>> target = Path(tempfile.mkdtemp()) / "a.txt"
@@ -36,8 +68,9 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     >>> target.read_text()
     'done'
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = check_output_file(path)
+    if make_folder:
+        path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path)
     try:
         yield tmp

@@ -70,8 +70,13 @@ def test_round_trip(cls, synth, tmp_path):
 def test_load_refuses_other_files(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(ModelFileError, match="not a flowahead model"):
+    with pytest.raises(ModelFileError, match=r"not a flowahead model \(not an .npz file\)"):
         NaiveForecaster.load(bad)
+    np.savez(tmp_path / "good.npz", a=np.zeros(1000))
+    torn = tmp_path / "torn.npz"
+    torn.write_bytes((tmp_path / "good.npz").read_bytes()[:300])  # a zip cut short
+    with pytest.raises(ModelFileError, match="not a flowahead model"):
+        NaiveForecaster.load(torn)
     np.savez(tmp_path / "other.npz", a=np.zeros(2))
     with pytest.raises(ModelFileError, match="not a flowahead model"):
         NaiveForecaster.load(tmp_path / "other.npz")

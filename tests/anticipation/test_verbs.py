@@ -9,6 +9,7 @@ from anticipation_data import synthetic_recording
 from flowahead.anticipation.forecaster import FlowForecaster
 from flowahead.cli import main
 from flowahead.evaluation.metrics_json import read_metrics
+from flowahead.io import Recording
 
 
 @pytest.fixture(scope="module")
@@ -142,3 +143,35 @@ def test_learn_with_the_paper_preset_saves_the_papers_configuration(rec_path, tm
     assert main(["learn", str(rec_path), "--out", str(model), "--horizon", "4",
                  "--preset", "paper", "--mode", "mean"]) == 0  # fmt: skip
     assert FlowForecaster.load(model).mode == "mean"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["learn", "--horizon", "2000"], "--horizon 2000 is not shorter than the 1500 frames"),
+        (["learn", "--horizon", "3", "--test-minutes", "nan"], "--test-minutes must be non-"),
+        (["evaluate", "--max-false-alarms", "-1"], "--max-false-alarms must be a positive"),
+    ],
+)
+def test_bad_numbers_are_one_error_line(rec_path, tmp_path, capsys, args, message):
+    verb, *rest = args
+    target = ["--out", str(tmp_path / ("m.npz" if verb == "learn" else "x.json"))]
+    model = [] if verb == "learn" else ["--model", str(tmp_path / "none.npz")]
+    assert main([verb, str(rec_path), *target, *model, *rest]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {message}")
+    assert not list(tmp_path.iterdir())
+
+
+def test_learn_refuses_flow_that_is_all_nan_and_an_out_that_is_a_folder(rec_path, tmp_path, capsys):
+    rec = Recording.load(rec_path)
+    nan = rec.with_streams(flow=np.full_like(rec.flow, np.nan)).save(tmp_path / "nan.h5")
+    model = tmp_path / "m.npz"
+    assert main(["learn", str(nan), "--out", str(model), "--horizon", "3"]) == 2
+    assert "no pair of frames 3 apart with finite flow" in capsys.readouterr().err
+    assert not model.exists()
+    folder = tmp_path / "models"
+    folder.mkdir()
+    assert main(["learn", str(rec_path), "--out", str(folder), "--horizon", "3"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"error: cannot write {folder}: it is a folder; give a file name"]

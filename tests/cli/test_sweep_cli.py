@@ -41,6 +41,8 @@ FAST_SETS = [
         (["--worlds", "0", "--set", "grid=big"], "--set grid='big'"),
         (["--worlds", "0", "--set", "mode=fast"], "unknown mode 'fast'; choose from mean, map"),
         (["--worlds", "0", "--delays", "-1"], "actuation delay must be at least 0"),
+        (["--worlds", "0", "--delays", "nan"], "actuation delay must be at least 0"),
+        (["--worlds", "0", "--workers", "0"], "--workers must be at least 1, got 0"),
         (["--recordings", "/nonexistent/*.h5"], "no file matches"),
         ([], "a sweep needs --worlds or --recordings"),
     ],
@@ -50,6 +52,16 @@ def test_bad_input_is_one_error_line(args, message, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and message in err and "\n" not in err
     assert not (tmp_path / "s").exists()  # nothing is written before the input is checked
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
+    out = tmp_path / "s.h5"
+    out.write_text("kept")
+    assert main(["sweep", "--out", str(out), "--worlds", "0", "--collect"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: --out {out} is a file; a sweep writes a folder"
+    ]
+    assert out.read_text() == "kept"
 
 
 def _free_port() -> int:

@@ -138,6 +138,17 @@ def test_a_torn_pair_of_results_files_is_refused(tmp_path):
         load_run(tmp_path)
 
 
+def test_results_that_are_not_a_run_are_one_error(tmp_path):
+    synthetic_run(tmp_path)
+    npz = tmp_path / "results.npz"
+    npz.write_bytes(npz.read_bytes()[:200])  # cut short: the zip's directory is gone
+    with pytest.raises(ResultsError, match="results.npz: unreadable"):
+        load_run(tmp_path)
+    (tmp_path / "results.json").write_text('{"result": "x"}')
+    with pytest.raises(ResultsError, match="not a flowahead results file"):
+        load_run(tmp_path)
+
+
 def test_paper_table_verdicts_follow_the_numbers():
     good = {row[0]: row[-1] for row in paper_comparison_rows(synthetic_metrics(0.55))}
     bad = {row[0]: row[-1] for row in paper_comparison_rows(synthetic_metrics(0.1))}

@@ -139,6 +139,15 @@ def test_cli_imu_bag_reports_the_source_and_refuses_a_bag_without_imu(tmp_path, 
     err = capsys.readouterr().err
     assert "error: --bump-from imu: bag has no IMU topic (sensor_msgs/Imu)" in err
     assert "Traceback" not in err and not out2.exists()
+    # a --bump-from refused after the bag was read (it is checked on the imported frames):
+    # one error line, the earlier file at --out as it was, nothing beside it
+    before = out.read_bytes()
+    assert main(["import", str(bag), "-o", str(out), "--bump-from", "stal"]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        "error: --bump-from must be bumper, stall, imu or a CSV file of event times, got 'stal'"
+    ]
+    assert out.read_bytes() == before and not list(tmp_path.glob(".*tmp*"))
 
 
 @pytest.mark.parametrize(

@@ -89,6 +89,10 @@ def test_existing_file_survives_failed_rewrite(tmp_path):
         (lambda h5: h5.__delitem__("velocity"), "missing dataset 'velocity'"),
         (lambda h5: h5.attrs.__delitem__("fx"), "missing attribute 'fx'"),
         (
+            lambda h5: h5.attrs.__setitem__("rate_hz", -15.0),
+            "attribute 'rate_hz' must be a positive number, got -15.0",
+        ),
+        (
             lambda h5: (h5.__delitem__("time"), h5.create_dataset("time", data=np.zeros(10))),
             "'time' is not strictly increasing",
         ),

@@ -388,8 +388,10 @@ class StreamForecaster:
         try:
             with np.load(path, allow_pickle=False) as npz:
                 data = {k: npz[k] for k in npz.files}
-        except (OSError, ValueError) as exc:
-            raise ModelFileError(f"{path}: not a flowahead model ({exc})") from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            # numpy reads a file that is no .npz as a pickle, which it refuses to load
+            why = "not an .npz file" if "pickle" in str(exc) else str(exc) or type(exc).__name__
+            raise ModelFileError(f"{path}: not a flowahead model ({why})") from None
         if "kind" not in data or int(data.get("format", -1)) not in _READABLE_FORMATS:
             raise ModelFileError(f"{path}: not a flowahead model (or unknown format version)")
         if _NESTED_MIXTURE in data:

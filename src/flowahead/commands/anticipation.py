@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -10,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from flowahead.errors import FlowaheadError, InvalidParameterError
+from flowahead.errors import DataError, FlowaheadError, InvalidParameterError
 
 _console = Console()
 
@@ -85,8 +86,15 @@ def _align(rec, max_delay_s: float, flow_stream: str, progress: bool, encoding: 
     )
 
 
+def _finite_frames(rec) -> int:
+    """Frames whose whole flow grid is finite."""
+    import numpy as np
+
+    return int(np.isfinite(np.asarray(rec.flow)).reshape(rec.n_frames, -1).all(axis=1).sum())
+
+
 def _split(rec, test_minutes: float):
-    if test_minutes < 0:
+    if not test_minutes >= 0 or math.isinf(test_minutes):  # NaN fails the comparison
         raise InvalidParameterError(f"--test-minutes must be non-negative, got {test_minutes}")
     n_test = int(round(test_minutes * 60 * rec.rate_hz))
     if n_test == 0:
@@ -161,6 +169,11 @@ def register(app: typer.Typer) -> None:
         action: str = typer.Option("auto", help=ACTION_HELP),
     ) -> None:
         """Estimate the delay between action and flow by maximum likelihood."""
+        from flowahead.files import check_output_file
+
+        out = check_output_file(
+            plot if plot is not None else recording.with_suffix(".alignment.png")
+        )
         rec = _load(recording)
         est = _align(rec, max_delay_s, flow_stream, True, _encoding(rec, action))
         table = Table(title=f"delay log-likelihood, {recording.name}")
@@ -185,7 +198,6 @@ def register(app: typer.Typer) -> None:
             f"estimated delay: {est.best_frames} frames = {est.best_s:.3f} s{true}; "
             f"forecasting horizon T = {est.horizon_frames} frames"
         )
-        out = plot if plot is not None else recording.with_suffix(".alignment.png")
         _console.print(f"plot: {plot_alignment(est, out)}")
 
     @app.command("learn")
@@ -214,7 +226,9 @@ def register(app: typer.Typer) -> None:
         from flowahead.evaluation.protocols import learn_recordings
         from flowahead.evaluation.settings import ModelSettings, RunSettings
         from flowahead.evaluation.stages import make_forecaster
+        from flowahead.files import check_output_file
 
+        check_output_file(out)
         base = ModelSettings.preset(preset)
         rec = _load(recording)
         train, _ = _split(rec, test_minutes)
@@ -251,10 +265,20 @@ def register(app: typer.Typer) -> None:
                 ) from None
             if steps < 1:
                 raise InvalidParameterError(f"--horizon must be at least 1, got {steps}")
+            if steps >= train.n_frames:
+                raise InvalidParameterError(
+                    f"--horizon {steps} is not shorter than the {train.n_frames} frames to "
+                    "learn from"
+                )
         model = make(steps)
         start = time.perf_counter()
         learn_recordings(model, [train])
         seconds = time.perf_counter() - start
+        if model.n_learnt_ == 0:  # every pair had NaN flow: no model to save
+            raise DataError(
+                f"{recording}: no pair of frames {steps} apart with finite flow to learn from "
+                f"({model.n_skipped_} skipped)"
+            )
         model.save(out)
         table = Table(title=f"learnt {out.name}")
         table.add_column("quantity")
@@ -292,7 +316,13 @@ def register(app: typer.Typer) -> None:
         from flowahead.anticipation.forecaster import FlowForecaster
         from flowahead.evaluation.metrics_json import write_metrics
         from flowahead.evaluation.protocols import evaluate_model
+        from flowahead.files import check_output_file
 
+        check_output_file(out)
+        if not max_false_alarms > 0 or math.isinf(max_false_alarms):
+            raise InvalidParameterError(
+                f"--max-false-alarms must be a positive number, got {max_false_alarms}"
+            )
         rec = _load(recording)
         fc = FlowForecaster.load(model)
         if test is not None:
@@ -301,6 +331,14 @@ def register(app: typer.Typer) -> None:
             train, held = _split(rec, test_minutes)
             if held is None:
                 raise InvalidParameterError("give --test or a positive --test-minutes")
+        for part, name in ((train, "learning part"), (held, "held-out part")):
+            if fc.horizon >= part.n_frames:
+                raise InvalidParameterError(
+                    f"{model.name}'s horizon T = {fc.horizon} is not shorter than the "
+                    f"{part.n_frames} frames of the {name}"
+                )
+        if _finite_frames(held) <= fc.horizon:
+            raise DataError("the held-out part has no pair of frames with finite flow to score")
         n_pairs = train.n_frames - fc.horizon
         if fc.n_learnt_ + fc.n_skipped_ > n_pairs:
             raise FlowaheadError(

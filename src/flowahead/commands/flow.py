@@ -50,10 +50,13 @@ def flow(
             raise InvalidParameterError(
                 "--truth applies to image pairs; a Recording brings its own flow_gt"
             )
+        from flowahead.files import check_output_file
         from flowahead.grid import DEFAULT_GRID, Grid
         from flowahead.io import Recording
 
         cells = DEFAULT_GRID if grid is None else Grid.parse(grid)
+        if out is not None:
+            check_output_file(out)
         start = time.perf_counter()
         path = extract_flow(inputs[0], method, cells, out=out, jobs=jobs, **options)
         spent = time.perf_counter() - start
@@ -69,6 +72,10 @@ def flow(
             raise InvalidParameterError(
                 "nothing to do: give --out F.flo to write the flow and/or --truth GT.flo"
             )
+        if out is not None:
+            from flowahead.files import check_output_file
+
+            check_output_file(out)
         result = flow_for_image_pair(*inputs, method, out=out, truth=truth, **options)
         if out is not None:
             typer.echo(f"wrote {out} ({result['ms']:.1f} ms)")

@@ -135,7 +135,13 @@ def import_run(
     for name, value in (("--imu-threshold", imu_threshold), ("--imu-axis", imu_axis)):
         if imu is None and value is not None:
             raise InvalidParameterError(f"{name} applies with --bump-from imu")
-    with warnings.catch_warnings(record=True) as caught:
+    from flowahead.files import atomic_path, check_output_file
+    from flowahead.io.bump_sources import apply_bump_source
+
+    check_output_file(out)
+    # Imported and given its bump events beside, renamed onto --out only when both worked:
+    # a refused --bump-from leaves an earlier file at --out as it was, and makes none.
+    with atomic_path(out, make_folder=False) as tmp, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if any(is_tub(s) for s in sources):
             if len(sources) > 1:
@@ -148,8 +154,8 @@ def import_run(
                 for k, v in (("linear_scale", linear_scale), ("angular_scale", angular_scale))
                 if v is not None
             }
-            path = import_tub(
-                sources[0], out, rate_hz=rate, max_gap_s=max_gap, fov_deg=fov, imu=imu, **scales
+            import_tub(
+                sources[0], tmp, rate_hz=rate, max_gap_s=max_gap, fov_deg=fov, imu=imu, **scales
             )
         else:
             for name, value in (
@@ -163,9 +169,9 @@ def import_run(
             for source in sources:
                 if source.is_dir() and not (source / "metadata.yaml").exists():
                     raise BagError(f"{source}: neither a bag nor a tub ({EXPECTED})")
-            path = import_bags(
+            import_bags(
                 sources,
-                out,
+                tmp,
                 image_topic=image_topic,
                 cmd_topic=cmd_topic,
                 odom_topic=odom_topic,
@@ -180,12 +186,10 @@ def import_run(
                 imu=imu,
                 imu_topic=imu_topic,
             )
+        apply_bump_source(tmp, bump_from)
     for warning in caught:
         typer.echo(f"warning: {warning.message}", err=True)
-    from flowahead.io.bump_sources import apply_bump_source
-
-    apply_bump_source(path, bump_from)
-    _summary(path)
+    _summary(out)
 
 
 def _summary(path: Path) -> None:

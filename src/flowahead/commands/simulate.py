@@ -54,6 +54,9 @@ def register(app: typer.Typer) -> None:
         )
         if out.suffix.lower() not in (".h5", ".hdf5"):
             raise InvalidParameterError(f"--out must end in .h5 or .hdf5, got '{out}'")
+        from flowahead.files import check_output_file
+
+        check_output_file(out)
         if video and no_images:
             raise InvalidParameterError("--video needs images; drop --no-images")
         path = simulate(

@@ -95,6 +95,7 @@ def register(app: typer.Typer) -> None:
 
         from rich.console import Console
 
+        from flowahead.errors import InvalidParameterError
         from flowahead.evaluation.settings import ModelSettings, RunSettings
         from flowahead.evaluation.sweep import (
             CELLS,
@@ -106,6 +107,10 @@ def register(app: typer.Typer) -> None:
         from flowahead.evaluation.sweep import run_sweep as run
         from flowahead.progress import say
 
+        if out.exists() and not out.is_dir():
+            raise InvalidParameterError(f"--out {out} is a file; a sweep writes a folder")
+        if workers is not None and workers < 1:
+            raise InvalidParameterError(f"--workers must be at least 1, got {workers}")
         world_list = parse_list(worlds, "--worlds", int) if worlds else ()
         delay_list = parse_list(delays, "--delays") if world_list else ()
         recs = expand_recordings(recordings) if recordings else ()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import uuid
+import zipfile
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -426,11 +427,11 @@ def load_run(
         saved = read_json(out / RESULTS_JSON)
     except ValueError as exc:
         raise ResultsError(f"{out / RESULTS_JSON}: not valid JSON ({exc})") from None
-    if not isinstance(saved, dict) or "result" not in saved:
+    if not isinstance(saved, dict) or not isinstance(saved.get("result"), dict):
         raise ResultsError(f"{out / RESULTS_JSON}: not a flowahead results file")
     try:
         arrays = load_npz(out / RESULTS_NPZ)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ResultsError(f"{out / RESULTS_NPZ}: unreadable ({exc})") from None
     token = arrays.pop(PAIR_KEY, None)
     if PAIR_KEY in saved and (token is None or str(token) != saved[PAIR_KEY]):

@@ -56,7 +56,7 @@ class SimulatedWorld:
                 f"world seed must be a non-negative integer, got {self.world_seed}"
             )
         _positive("rate_hz", self.rate_hz)
-        if self.actuation_delay_s < 0:
+        if not (math.isfinite(self.actuation_delay_s) and self.actuation_delay_s >= 0):
             raise InvalidParameterError(
                 f"actuation delay must be at least 0 s, got {self.actuation_delay_s}"
             )

@@ -313,7 +313,7 @@ def apply_bump_source(recording: str | os.PathLike[str], source: str) -> str:
     if source == "imu":
         if rec.attrs.get("bump_source") != "imu":
             raise InvalidParameterError(
-                f"--bump-from imu is read at import, from a bag's or tub's IMU; {recording} "
+                "--bump-from imu is read at import, from a bag's or tub's IMU; this recording "
                 f"holds events from {rec.attrs.get('bump_source', 'bumper')}"
             )
         return "imu"

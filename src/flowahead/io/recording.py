@@ -94,6 +94,15 @@ def validate_file(h5: h5py.File, *, source: str = "recording") -> int:
             f"{source}: attribute 'action_names' is {attrs['action_names']}, "
             f"expected {list(ACTION_NAMES)}"
         )
+    for key in ("rate_hz", "width", "height", "fx", "fy"):
+        try:
+            value = float(attrs[key])
+        except (TypeError, ValueError):
+            value = float("nan")
+        if not (np.isfinite(value) and value > 0):
+            raise RecordingError(
+                f"{source}: attribute '{key}' must be a positive number, got {attrs[key]!r}"
+            )
     for name in REQUIRED_STREAMS:
         if name not in h5:
             raise RecordingError(f"{source}: missing dataset '{name}'")

@@ -71,6 +71,12 @@ class SimConfig:
             raise InvalidParameterError(
                 f"world_seed must be a non-negative integer, got {self.world_seed}"
             )
+        if self.driver_seed is not None and (
+            int(self.driver_seed) != self.driver_seed or self.driver_seed < 0
+        ):
+            raise InvalidParameterError(
+                f"driver_seed must be a non-negative integer, got {self.driver_seed}"
+            )
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 120.0):
             raise InvalidParameterError(f"rate_hz must be between 1 and 120, got {self.rate_hz}")
         if not (16 <= int(self.width) <= 4096 and 16 <= int(self.height) <= 4096):
