@@ -71,6 +71,16 @@ def test_bad_input_is_one_error_line_and_no_file(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert err == [err[0]] and err[0].startswith(expected)
         assert not out.parent.exists()
+    # a file of no format rosbags reads (a text file named like a Recording)
+    text = tmp_path / "notes.h5"
+    text.write_text("hello")
+    assert main(["import", str(text), "--out", str(out)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line == (
+        f"error: {text}: cannot read bag, truncated, corrupt or not a bag "
+        "(Unrecognized storage format '.h5')"
+    )
+    assert not out.parent.exists()
 
 
 def test_subprocess_help_and_missing_bag(tmp_path):

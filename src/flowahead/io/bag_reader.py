@@ -90,8 +90,8 @@ class BagSet:
     def __enter__(self) -> BagSet:
         try:
             for path in self.paths:
-                reader = AnyReader([path], default_typestore=default_typestore())
-                try:
+                try:  # the constructor already refuses a file of an unknown format
+                    reader = AnyReader([path], default_typestore=default_typestore())
                     reader.open()
                 except Exception as exc:
                     raise BagError(
