@@ -117,7 +117,8 @@ def per_world_figure(table, summary: dict[str, Any]) -> Figure | None:
                     capsize=3,
                     hatch="//",
                 )
-        ax.set_xticks(range(len(worlds) + 1), [*worlds, f"all ({kind}, 95% CI)"])
+        # the aggregate's label on three short lines: one line ran into the last world's
+        ax.set_xticks(range(len(worlds) + 1), [*worlds, f"all\n{kind}\n95% CI"])
         ax.set_title(title, fontsize=10)
         ax.axhline(0, color="k", lw=0.5)
     fig.axes[0].legend(fontsize=7, loc="best")
