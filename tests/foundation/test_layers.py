@@ -13,7 +13,7 @@ SRC = Path(__file__).resolve().parents[2] / "src" / "flowahead"
 FOUNDATION = {"errors", "files", "grid", "camera", "progress", "parallel", "__init__"}
 ALLOWED = {
     "errors": set(),
-    "files": set(),
+    "files": {"errors"},
     "grid": {"errors"},
     "camera": {"errors"},
     "progress": set(),
