@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from flowahead.errors import DataError
+from flowahead.errors import DataError, InvalidParameterError
 from flowahead.mixture import IncrementalGMM
 
 
@@ -62,8 +62,8 @@ def test_save_replaces_atomically_and_leaves_no_temporary_files(tmp_path):
     path.write_bytes(b"old")
     _trained().save(path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
-    with pytest.raises(IsADirectoryError):
-        _trained().save(tmp_path)  # the target is a folder: nothing is written beside it
+    with pytest.raises(InvalidParameterError, match="it is a folder; give a file name"):
+        _trained().save(tmp_path)  # the target is a folder: refused before anything is written
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
 
 
