@@ -40,6 +40,8 @@ def flow(
     ),
 ) -> None:
     """Compute optical flow for a Recording or an image pair."""
+    from flowahead.files import check_output_file
+
     options = {} if preset is None else {"preset": preset}
     if preset is not None and method != "dis":
         raise InvalidParameterError(f"--preset applies to --method dis, not {method!r}")
@@ -50,7 +52,6 @@ def flow(
             raise InvalidParameterError(
                 "--truth applies to image pairs; a Recording brings its own flow_gt"
             )
-        from flowahead.files import check_output_file
         from flowahead.grid import DEFAULT_GRID, Grid
         from flowahead.io import Recording
 
@@ -73,8 +74,6 @@ def flow(
                 "nothing to do: give --out F.flo to write the flow and/or --truth GT.flo"
             )
         if out is not None:
-            from flowahead.files import check_output_file
-
             check_output_file(out)
         result = flow_for_image_pair(*inputs, method, out=out, truth=truth, **options)
         if out is not None:

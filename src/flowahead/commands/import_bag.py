@@ -135,10 +135,10 @@ def import_run(
     for name, value in (("--imu-threshold", imu_threshold), ("--imu-axis", imu_axis)):
         if imu is None and value is not None:
             raise InvalidParameterError(f"{name} applies with --bump-from imu")
-    from flowahead.files import atomic_path, check_output_file
+    from flowahead.files import atomic_path
     from flowahead.io.bump_sources import apply_bump_source
 
-    check_output_file(out)
+    # atomic_path refuses an --out that cannot be written before anything is read.
     # Imported and given its bump events beside, renamed onto --out only when both worked:
     # a refused --bump-from leaves an earlier file at --out as it was, and makes none.
     with atomic_path(out, make_folder=False) as tmp, warnings.catch_warnings(record=True) as caught:
